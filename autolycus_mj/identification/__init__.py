@@ -1,0 +1,1 @@
+"""System identification: fit coefficients, diagnose missing physics, synthesise concealed-effect campaigns."""

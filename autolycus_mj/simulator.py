@@ -1,0 +1,219 @@
+"""The simulator: N Autolycus vehicles in one MuJoCo model, with the fluid forces applied every physics step.
+
+Each physics step (``mj_step``, semi-implicit Euler):
+
+1. the thruster model turns the commanded thrust into the acting thrust (dead time, gain, reverse loss, lag);
+2. the state is read in SNAME axes (:mod:`autolycus_mj.frames`);
+3. every generalized force but added-mass inertia is computed (:mod:`autolycus_mj.hydrodynamics`), with the
+   coupled acceleration ``nu_dot = (M_RB + M_A)^-1 tau_other``;
+4. ``tau_other - weight + C_RB nu - M_A nu_dot`` goes into ``qfrc_applied`` (MuJoCo applies gravity and the
+   rigid-body Coriolis terms itself), so the step integrates the thesis's coupled equations exactly;
+5. the new state is checked: a non-finite or runaway state raises :class:`SimulationDiverged`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import mujoco
+import numpy as np
+
+from . import frames
+from .effects import EffectArrays, Effects, ThrusterState, thruster_step
+from .hydrodynamics import HydroParams, applied_wrench, generalized_forces
+from .model import build_model, rigid_body, vehicle_bodies
+from .vehicle import Coefficients, Vehicle, load_vehicle
+
+__all__ = ["MAX_TIMESTEP", "SimulationDiverged", "Simulator"]
+
+MAX_TIMESTEP = 0.02  # s; the largest physics step the tests cover
+_RUNAWAY_SPEED = 50.0  # m/s or rad/s: far beyond anything this vehicle can do
+
+
+class SimulationDiverged(RuntimeError):
+    """The integration produced a non-finite or runaway state."""
+
+    def __init__(self, t: float, vehicle: int, eta: np.ndarray, nu: np.ndarray, reason: str) -> None:
+        self.t, self.vehicle, self.eta, self.nu = t, vehicle, eta, nu
+        super().__init__(
+            f"simulation diverged at t = {t:.4f} s (vehicle {vehicle}): {reason}; "
+            f"eta (x y z phi theta psi) = {np.array2string(eta, precision=4)}, "
+            f"nu (u v w p q r) = {np.array2string(nu, precision=4)}"
+        )
+
+
+def _per_vehicle(x: float | Sequence[float] | np.ndarray, n: int, what: str) -> np.ndarray:
+    a = np.broadcast_to(np.asarray(x, dtype=float), (n,)).copy()
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"{what} must be finite, got {a}")
+    return a
+
+
+class Simulator:
+    """N independent vehicles (default 1) stepped together.
+
+    Args:
+        vehicle: vehicle data (default: the packaged Autolycus file).
+        coefficients: a coefficient set name in the vehicle file (``"final"``, ``"strip"``), a
+            :class:`Coefficients`, or one per vehicle.
+        n: number of vehicles.
+        dt: physics time step in s (default: the MJCF's, 0.01 s); at most ``MAX_TIMESTEP`` is tested.
+        effects: an :class:`Effects` for all vehicles or one per vehicle.
+        ballast: W - B in N (positive = heavy); default: the vehicle file's.
+        model_path: an alternative MJCF.
+    """
+
+    def __init__(
+        self,
+        vehicle: Vehicle | None = None,
+        *,
+        coefficients: str | Coefficients | Sequence[Coefficients] = "final",
+        n: int = 1,
+        dt: float | None = None,
+        effects: Effects | Sequence[Effects] | None = None,
+        ballast: float | Sequence[float] | np.ndarray | None = None,
+        model_path: str | None = None,
+    ) -> None:
+        self.vehicle = vehicle if vehicle is not None else load_vehicle()
+        self.model = build_model(n, model_path)
+        if dt is not None:
+            if not 0 < dt <= 0.05:
+                raise ValueError(f"time step dt = {dt} s is outside (0, 0.05]")
+            self.model.opt.timestep = dt
+        self.data = mujoco.MjData(self.model)
+        self.n = n
+        bodies = vehicle_bodies(self.model)
+        if len(bodies) != n or self.model.nq != 7 * n or self.model.nv != 6 * n:
+            raise ValueError("model must hold exactly one free joint per vehicle")
+        self.rigid = rigid_body(self.model, bodies[0])
+        self.set_parameters(coefficients=coefficients, effects=effects, ballast=ballast)
+        self.command = np.zeros((n, len(self.vehicle.thrusters)))
+        self.thrust = np.zeros_like(self.command)
+        self.nu_dot = np.zeros((n, 6))
+        self.reset()
+
+    # ---------------------------------------------------------------- parameters
+    def set_parameters(
+        self,
+        *,
+        coefficients: str | Coefficients | Sequence[Coefficients] | None = None,
+        effects: Effects | Sequence[Effects] | None = None,
+        ballast: float | Sequence[float] | np.ndarray | None = None,
+    ) -> None:
+        """Change coefficients, effects or ballast (per vehicle allowed); takes effect at the next step."""
+        old = getattr(self, "params", None)
+        if coefficients is None:
+            coeffs = self._coefficients
+        elif isinstance(coefficients, str):
+            coeffs = self.vehicle.coefficients(coefficients)
+        else:
+            coeffs = coefficients
+        if effects is None:
+            effects = getattr(self, "_effects", Effects())
+        if ballast is None:
+            ballast = self._ballast if old is not None else self.vehicle.ballast
+        self._coefficients = coeffs
+        self._effects = effects
+        self._ballast = _per_vehicle(ballast, self.n, "ballast")
+        eff = EffectArrays.build(effects, self.n)
+        r_b = np.array(
+            [self.rigid.r_g[0] if self.vehicle.cb_at_cg_x else 0.0, self.vehicle.cb_y, self.vehicle.cb_z]
+        )
+        self.params = HydroParams.build(
+            self.rigid,
+            coeffs,
+            g=self.vehicle.g,
+            ballast=self._ballast,
+            r_b=r_b,
+            thrust_matrix=self.vehicle.thrust_matrix(),
+            effects=eff,
+        )
+        if abs(self.model.opt.gravity[2] + self.vehicle.g) > 1e-9:
+            raise ValueError(
+                f"MJCF gravity {self.model.opt.gravity} does not match the vehicle file's g = {self.vehicle.g}"
+            )
+        if old is None or old.effects.delay.tolist() != eff.delay.tolist():
+            self.thruster_state = ThrusterState.initial(eff, self.n, self.dt)
+
+    @property
+    def effects(self) -> Effects | Sequence[Effects]:
+        return self._effects
+
+    @property
+    def ballast(self) -> np.ndarray:
+        return self._ballast.copy()
+
+    @property
+    def dt(self) -> float:
+        return float(self.model.opt.timestep)
+
+    @property
+    def t(self) -> float:
+        return float(self.data.time)
+
+    # ---------------------------------------------------------------- state
+    def reset(self, eta: np.ndarray | None = None, nu: np.ndarray | None = None) -> None:
+        """Set the state (SNAME; arrays (6,) or (n, 6)); default: at rest, level, 1 m deep, heading north."""
+        if eta is None:
+            eta = np.array([0.0, 0.0, 1.0, 0.0, 0.0, 0.0])
+        if nu is None:
+            nu = np.zeros(6)
+        eta = np.broadcast_to(np.asarray(eta, dtype=float), (self.n, 6))
+        nu = np.broadcast_to(np.asarray(nu, dtype=float), (self.n, 6))
+        if not (np.all(np.isfinite(eta)) and np.all(np.isfinite(nu))):
+            raise ValueError("initial state must be finite")
+        mujoco.mj_resetData(self.model, self.data)
+        qpos, qvel = frames.sname_to_mujoco(eta, nu)
+        self.data.qpos[:] = qpos.ravel()
+        self.data.qvel[:] = qvel.ravel()
+        mujoco.mj_forward(self.model, self.data)
+        self.thruster_state = ThrusterState.initial(self.params.effects, self.n, self.dt)
+        self.thrust = np.zeros_like(self.command)
+        self.nu_dot = np.zeros((self.n, 6))
+
+    def state(self) -> tuple[np.ndarray, np.ndarray]:
+        """(eta, nu), each (n, 6): earth-fixed position/Euler angles and body velocities, SNAME."""
+        eta, nu, _ = frames.mujoco_to_sname(self.data.qpos.reshape(self.n, 7), self.data.qvel.reshape(self.n, 6))
+        return eta, nu
+
+    def set_command(self, thrust: np.ndarray | Sequence[float]) -> None:
+        """Commanded thrust in N, (4,) or (n, 4) in the order port, stbd, fore, aft."""
+        cmd = np.asarray(thrust, dtype=float)
+        cmd = np.broadcast_to(cmd, self.command.shape)
+        if not np.all(np.isfinite(cmd)):
+            raise ValueError(f"thrust command must be finite, got {cmd}")
+        self.command = cmd.copy()
+
+    # ---------------------------------------------------------------- dynamics
+    def forces(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """At the current state and acting thrust: (tau_other, nu_dot, tau_applied) in SNAME body axes."""
+        qpos = self.data.qpos.reshape(self.n, 7)
+        qvel = self.data.qvel.reshape(self.n, 6)
+        r_s = frames.quat_to_matrix(qpos[:, 3:7] * frames._FLIP)
+        depth = -qpos[:, 2]
+        v_world_s = qvel[:, 0:3] * frames._F6[:3]
+        nu = np.empty((self.n, 6))
+        nu[:, 0:3] = np.einsum("nji,nj->ni", r_s, v_world_s)
+        nu[:, 3:6] = qvel[:, 3:6] * frames._F6[3:]
+        tau_other, nu_dot = generalized_forces(self.params, nu, r_s, depth, self.thrust)
+        tau_apply = applied_wrench(self.params, tau_other, nu, r_s)
+        return tau_other, nu_dot, frames.body_wrench_to_qfrc(r_s, tau_apply)
+
+    def step(self, nsteps: int = 1) -> None:
+        """Advance nsteps physics steps with the current command."""
+        for _ in range(nsteps):
+            self.thrust = thruster_step(self.params.effects, self.thruster_state, self.command, self.dt)
+            _, self.nu_dot, qfrc = self.forces()
+            self.data.qfrc_applied[:] = qfrc.ravel()
+            mujoco.mj_step(self.model, self.data)
+            self._check()
+
+    def _check(self) -> None:
+        qvel = self.data.qvel
+        if np.all(np.isfinite(qvel)) and np.all(np.isfinite(self.data.qpos)) and np.max(np.abs(qvel)) < _RUNAWAY_SPEED:
+            return
+        bad = np.argmax(~np.isfinite(qvel.reshape(self.n, 6)).all(axis=1) | (np.abs(qvel.reshape(self.n, 6)).max(axis=1) >= _RUNAWAY_SPEED))
+        with np.errstate(all="ignore"):
+            eta, nu = self.state()
+        reason = "non-finite state" if not np.all(np.isfinite(qvel)) else f"speed above {_RUNAWAY_SPEED}"
+        raise SimulationDiverged(self.t, int(bad), eta[bad], nu[bad], reason)

@@ -1,0 +1,355 @@
+"""Vehicle data: the vehicle file (TOML), its validation, and the frozen parameter objects.
+
+Every physical quantity in a vehicle file is a table ``{ value, unit, source }``; the loader checks that the
+key is known, the unit is the expected one, and the sign is physical (damping and added-mass diagonal terms
+are negative in the SNAME convention), and it rejects anything else with a message naming the file, key and
+value. Rigid-body mass properties are not in the vehicle file: they come from the component table through
+the MJCF model (see :mod:`autolycus_mj.mass_properties`), so that MuJoCo and the hydrodynamics use the same
+numbers.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import tomllib
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = [
+    "COEFFICIENT_UNITS",
+    "Coefficients",
+    "Thruster",
+    "Vehicle",
+    "VehicleFileError",
+    "default_vehicle_path",
+    "load_vehicle",
+]
+
+THRUSTER_NAMES: tuple[str, ...] = ("port", "stbd", "fore", "aft")
+
+# Units of every hydrodynamic coefficient (SNAME, SI). Added mass: kg, kg m, kg m^2. Quadratic damping:
+# force = X u|u| -> kg/m; moment = K p|p| -> kg m^2/rad^2; cross terms Mww w|w|, Nvv v|v| -> kg.
+# Linear damping: force = Xu u -> kg/s; moment = Kp p -> kg m^2/s (per rad).
+COEFFICIENT_UNITS: dict[str, str] = {
+    "Xud": "kg",
+    "Yvd": "kg",
+    "Yrd": "kg m",
+    "Zwd": "kg",
+    "Zqd": "kg m",
+    "Kpd": "kg m^2",
+    "Mqd": "kg m^2",
+    "Nrd": "kg m^2",
+    "Xuu": "kg/m",
+    "Yvv": "kg/m",
+    "Zww": "kg/m",
+    "Kpp": "kg m^2/rad^2",
+    "Mqq": "kg m^2/rad^2",
+    "Mww": "kg",
+    "Nrr": "kg m^2/rad^2",
+    "Nvv": "kg",
+    "Xu": "kg/s",
+    "Yv": "kg/s",
+    "Zw": "kg/s",
+    "Kp": "kg m^2/s",
+    "Mq": "kg m^2/s",
+    "Nr": "kg m^2/s",
+}
+REQUIRED_COEFFICIENTS: tuple[str, ...] = tuple(list(COEFFICIENT_UNITS)[:16])
+LINEAR_DAMPING: tuple[str, ...] = ("Xu", "Yv", "Zw", "Kp", "Mq", "Nr")
+# Coefficients that must be <= 0 (added-mass diagonal, damping diagonal).
+NEGATIVE_COEFFICIENTS: frozenset[str] = frozenset(
+    {"Xud", "Yvd", "Zwd", "Kpd", "Mqd", "Nrd", "Xuu", "Yvv", "Zww", "Kpp", "Mqq", "Nrr", *LINEAR_DAMPING}
+)
+
+GEOMETRY_UNITS: dict[str, str] = {
+    "length": "m",
+    "hull_radius": "m",
+    "hull_length": "m",
+    "hull_cd": "1",
+    "hull_cf": "1",
+    "hull_base_cd": "1",
+    "strut_span": "m",
+    "strut_chord": "m",
+    "strut_cd": "1",
+    "strut_r1": "m",
+    "strut_r2": "m",
+    "casing_radius": "m",
+    "casing_length": "m",
+    "casing_cd": "1",
+    "casing_base_cd": "1",
+    "casing_y": "m",
+}
+
+
+class VehicleFileError(ValueError):
+    """A vehicle file that cannot be used; the message names the file, key and value."""
+
+
+@dataclass(frozen=True)
+class Coefficients:
+    """One hydrodynamic coefficient set (SNAME, SI; units in :data:`COEFFICIENT_UNITS`).
+
+    The symmetric added-mass couplings are implied: ``Nvd = Yrd`` and ``Mwd = Zqd`` (thesis eq. 3.21).
+    Linear damping terms default to zero (the thesis uses quadratic damping only).
+    """
+
+    Xud: float
+    Yvd: float
+    Yrd: float
+    Zwd: float
+    Zqd: float
+    Kpd: float
+    Mqd: float
+    Nrd: float
+    Xuu: float
+    Yvv: float
+    Zww: float
+    Kpp: float
+    Mqq: float
+    Mww: float
+    Nrr: float
+    Nvv: float
+    Xu: float = 0.0
+    Yv: float = 0.0
+    Zw: float = 0.0
+    Kp: float = 0.0
+    Mq: float = 0.0
+    Nr: float = 0.0
+
+    def replace(self, **changes: float) -> Coefficients:
+        unknown = set(changes) - set(COEFFICIENT_UNITS)
+        if unknown:
+            raise KeyError(f"unknown coefficient(s) {sorted(unknown)}; known: {sorted(COEFFICIENT_UNITS)}")
+        return dataclasses.replace(self, **changes)
+
+    def as_dict(self) -> dict[str, float]:
+        return {f.name: float(getattr(self, f.name)) for f in dataclasses.fields(self)}
+
+    def added_mass_matrix(self) -> np.ndarray:
+        """M_A (6x6, positive definite for a physical body), thesis eq. (3.21) in Fossen's form."""
+        ma = np.zeros((6, 6))
+        ma[0, 0] = -self.Xud
+        ma[1, 1] = -self.Yvd
+        ma[1, 5] = ma[5, 1] = -self.Yrd
+        ma[2, 2] = -self.Zwd
+        ma[2, 4] = ma[4, 2] = -self.Zqd
+        ma[3, 3] = -self.Kpd
+        ma[4, 4] = -self.Mqd
+        ma[5, 5] = -self.Nrd
+        return ma
+
+    @staticmethod
+    def interpolate(a: Coefficients, b: Coefficients, s: float) -> Coefficients:
+        """``a + s (b - a)``: s = 0 gives a, s = 1 gives b."""
+        da, db = a.as_dict(), b.as_dict()
+        return Coefficients(**{k: da[k] + s * (db[k] - da[k]) for k in da})
+
+
+@dataclass(frozen=True)
+class Thruster:
+    """A thruster: position (m) and unit direction of positive thrust, SNAME body axes."""
+
+    name: str
+    position: tuple[float, float, float]
+    direction: tuple[float, float, float]
+    max_thrust: float  # N
+
+
+@dataclass(frozen=True)
+class Vehicle:
+    """All vehicle data except the rigid-body mass properties (those live in the MJCF model)."""
+
+    name: str
+    path: Path
+    rho: float  # kg/m^3
+    g: float  # m/s^2
+    ballast: float  # W - B (N), positive = heavy
+    cb_at_cg_x: bool
+    cb_y: float  # m
+    cb_z: float  # m
+    components: Path
+    mass_options: Mapping[str, bool]
+    geometry: Mapping[str, float]
+    thrusters: tuple[Thruster, ...]
+    coefficient_sets: Mapping[str, Coefficients]
+    sources: Mapping[str, str] = field(default_factory=dict)
+
+    def coefficients(self, name: str = "final") -> Coefficients:
+        try:
+            return self.coefficient_sets[name]
+        except KeyError:
+            raise KeyError(
+                f"unknown coefficient set {name!r} in {self.path}; available: {sorted(self.coefficient_sets)}"
+            ) from None
+
+    @property
+    def thruster_names(self) -> tuple[str, ...]:
+        return tuple(t.name for t in self.thrusters)
+
+    @property
+    def max_thrust(self) -> np.ndarray:
+        return np.array([t.max_thrust for t in self.thrusters])
+
+    def thrust_matrix(self) -> np.ndarray:
+        """B (6 x n_thrusters): body wrench about the origin per newton of each thruster (eq. 3.26)."""
+        cols = []
+        for t in self.thrusters:
+            d = np.asarray(t.direction, float)
+            r = np.asarray(t.position, float)
+            cols.append(np.r_[d, np.cross(r, d)])
+        return np.array(cols).T
+
+    def with_ballast(self, ballast: float) -> Vehicle:
+        return dataclasses.replace(self, ballast=float(ballast))
+
+
+def default_vehicle_path() -> Path:
+    return Path(str(resources.files("autolycus_mj") / "data" / "autolycus.toml"))
+
+
+def _quantity(path: Path, key: str, raw: Any, unit: str, *, shape: int | None = None) -> Any:
+    """Check one ``{value, unit, source}`` entry and return its value."""
+    if not isinstance(raw, Mapping):
+        raise VehicleFileError(f"{path}: {key} must be a table {{ value, unit, source }}, got {raw!r}")
+    extra = set(raw) - {"value", "unit", "source"}
+    if extra:
+        raise VehicleFileError(f"{path}: {key} has unknown field(s) {sorted(extra)}")
+    for f in ("value", "unit", "source"):
+        if f not in raw:
+            raise VehicleFileError(f"{path}: {key} is missing its '{f}'")
+    if raw["unit"] != unit:
+        raise VehicleFileError(f"{path}: {key} has unit {raw['unit']!r}, expected {unit!r}")
+    value = raw["value"]
+    if shape is None:
+        if isinstance(value, bool) or not isinstance(value, int | float) or not np.isfinite(value):
+            raise VehicleFileError(f"{path}: {key} value {value!r} is not a finite number")
+        return float(value)
+    arr = np.asarray(value, dtype=float) if isinstance(value, list) else None
+    if arr is None or arr.shape != (shape,) or not np.all(np.isfinite(arr)):
+        raise VehicleFileError(f"{path}: {key} value {value!r} must be a list of {shape} finite numbers")
+    return tuple(float(x) for x in arr)
+
+
+def _check_keys(path: Path, where: str, table: Mapping[str, Any], required: set[str], optional: set[str]) -> None:
+    missing = required - set(table)
+    if missing:
+        raise VehicleFileError(f"{path}: [{where}] is missing key(s) {sorted(missing)}")
+    unknown = set(table) - required - optional
+    if unknown:
+        raise VehicleFileError(
+            f"{path}: [{where}] has unknown key(s) {sorted(unknown)}; known: {sorted(required | optional)}"
+        )
+
+
+def parse_coefficients(path: Path, set_name: str, table: Mapping[str, Any]) -> tuple[Coefficients, dict[str, str]]:
+    where = f"coefficients.{set_name}"
+    _check_keys(path, where, table, set(REQUIRED_COEFFICIENTS), set(LINEAR_DAMPING))
+    values: dict[str, float] = {}
+    sources: dict[str, str] = {}
+    for key, raw in table.items():
+        v = _quantity(path, f"{where}.{key}", raw, COEFFICIENT_UNITS[key])
+        if key in NEGATIVE_COEFFICIENTS and v > 0:
+            raise VehicleFileError(
+                f"{path}: {where}.{key} = {v} has the wrong sign: SNAME added-mass and damping "
+                f"diagonal terms are <= 0"
+            )
+        values[key] = v
+        sources[f"{where}.{key}"] = str(raw["source"])
+    return Coefficients(**values), sources
+
+
+def load_vehicle(path: str | Path | None = None) -> Vehicle:
+    """Load and validate a vehicle file (default: the packaged Autolycus file)."""
+    path = Path(path) if path is not None else default_vehicle_path()
+    try:
+        with open(path, "rb") as fh:
+            doc = tomllib.load(fh)
+    except FileNotFoundError:
+        raise VehicleFileError(f"vehicle file {path} does not exist") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise VehicleFileError(f"{path}: not valid TOML: {exc}") from None
+
+    _check_keys(
+        path, "top level", doc, {"schema", "name", "environment", "mass", "geometry", "thrusters", "coefficients"},
+        {"description"},
+    )
+    if doc["schema"] != 1:
+        raise VehicleFileError(f"{path}: schema = {doc['schema']!r} is not supported (expected 1)")
+    sources: dict[str, str] = {}
+
+    env = doc["environment"]
+    _check_keys(path, "environment", env, {"rho", "g"}, set())
+    rho = _quantity(path, "environment.rho", env["rho"], "kg/m^3")
+    g = _quantity(path, "environment.g", env["g"], "m/s^2")
+    for k, v in (("rho", rho), ("g", g)):
+        if v <= 0:
+            raise VehicleFileError(f"{path}: environment.{k} = {v} must be positive")
+
+    mass = doc["mass"]
+    _check_keys(
+        path, "mass", mass,
+        {"components", "ballast", "cb_at_cg_x", "cb_y", "cb_z"},
+        {"include_item_8", "force_even_heel", "products_of_inertia"},
+    )
+    ballast = _quantity(path, "mass.ballast", mass["ballast"], "N")
+    cb_y = _quantity(path, "mass.cb_y", mass["cb_y"], "m")
+    cb_z = _quantity(path, "mass.cb_z", mass["cb_z"], "m")
+    options = {}
+    for k in ("cb_at_cg_x", "include_item_8", "force_even_heel", "products_of_inertia"):
+        if k in mass:
+            if not isinstance(mass[k], bool):
+                raise VehicleFileError(f"{path}: mass.{k} = {mass[k]!r} must be true or false")
+            options[k] = mass[k]
+    components = path.parent / str(mass["components"])
+
+    geo = doc["geometry"]
+    _check_keys(path, "geometry", geo, set(GEOMETRY_UNITS), set())
+    geometry = {k: _quantity(path, f"geometry.{k}", geo[k], GEOMETRY_UNITS[k]) for k in GEOMETRY_UNITS}
+    for k, v in geometry.items():
+        if v < 0:
+            raise VehicleFileError(f"{path}: geometry.{k} = {v} must not be negative")
+
+    thr = doc["thrusters"]
+    _check_keys(path, "thrusters", thr, set(THRUSTER_NAMES), set())
+    thrusters = []
+    for name in THRUSTER_NAMES:
+        t = thr[name]
+        _check_keys(path, f"thrusters.{name}", t, {"position", "direction", "max_thrust"}, set())
+        pos = _quantity(path, f"thrusters.{name}.position", t["position"], "m", shape=3)
+        d = np.asarray(t["direction"], dtype=float)
+        if d.shape != (3,) or not np.isclose(np.linalg.norm(d), 1.0, atol=1e-6):
+            raise VehicleFileError(f"{path}: thrusters.{name}.direction {t['direction']!r} must be a unit 3-vector")
+        tmax = _quantity(path, f"thrusters.{name}.max_thrust", t["max_thrust"], "N")
+        if tmax <= 0:
+            raise VehicleFileError(f"{path}: thrusters.{name}.max_thrust = {tmax} must be positive")
+        thrusters.append(Thruster(name, pos, tuple(float(x) for x in d), tmax))  # type: ignore[arg-type]
+
+    sets: dict[str, Coefficients] = {}
+    if not isinstance(doc["coefficients"], Mapping) or not doc["coefficients"]:
+        raise VehicleFileError(f"{path}: [coefficients] must hold at least one named set")
+    for set_name, table in doc["coefficients"].items():
+        coeffs, src = parse_coefficients(path, set_name, table)
+        sets[set_name] = coeffs
+        sources.update(src)
+
+    return Vehicle(
+        name=str(doc["name"]),
+        path=path,
+        rho=rho,
+        g=g,
+        ballast=ballast,
+        cb_at_cg_x=bool(mass["cb_at_cg_x"]),
+        cb_y=cb_y,
+        cb_z=cb_z,
+        components=components,
+        mass_options=options,
+        geometry=geometry,
+        thrusters=tuple(thrusters),
+        coefficient_sets=sets,
+        sources=sources,
+    )

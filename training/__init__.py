@@ -1,0 +1,1 @@
+"""PPO training and evaluation (installed as ``autolycus_mj.training``)."""
