@@ -8,6 +8,18 @@ from .vehicle import Coefficients, Vehicle, VehicleFileError, load_vehicle
 
 __version__ = "0.1.0"
 
+
+def _register_envs() -> None:
+    """Register the Gymnasium tasks (string entry points: nothing heavy is imported until gymnasium.make)."""
+    try:
+        from .envs import register_envs
+    except ImportError:  # pragma: no cover - envs not installed
+        return
+    register_envs()
+
+
+_register_envs()
+
 __all__ = [
     "EFFECT_PARAMETERS",
     "Coefficients",

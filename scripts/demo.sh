@@ -1,0 +1,8 @@
+#!/usr/bin/env bash
+# Set-up + the main job: the six thesis maneuvers with plots and the validation table, the shipped PPO
+# depth controller's rollout in Rerun beside the PID, and a diagnosis of concealed physics with its report.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+bash scripts/setup.sh
+. .venv/bin/activate
+autolycus-mj demo --out "${1:-out/demo}"
