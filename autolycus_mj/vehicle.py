@@ -321,7 +321,9 @@ def load_vehicle(path: str | Path | None = None) -> Vehicle:
         t = thr[name]
         _check_keys(path, f"thrusters.{name}", t, {"position", "direction", "max_thrust"}, set())
         pos = _quantity(path, f"thrusters.{name}.position", t["position"], "m", shape=3)
-        d = np.asarray(t["direction"], dtype=float)
+        raw_d = t["direction"]
+        ok = isinstance(raw_d, list) and all(isinstance(x, int | float) and not isinstance(x, bool) for x in raw_d)
+        d = np.asarray(raw_d, dtype=float) if ok else np.zeros(0)
         if d.shape != (3,) or not np.isclose(np.linalg.norm(d), 1.0, atol=1e-6):
             raise VehicleFileError(f"{path}: thrusters.{name}.direction {t['direction']!r} must be a unit 3-vector")
         tmax = _quantity(path, f"thrusters.{name}.max_thrust", t["max_thrust"], "N")
