@@ -1,5 +1,36 @@
-"""Gymnasium tasks for Autolycus (installed as ``autolycus_mj.envs``)."""
+"""Gymnasium tasks for Autolycus (installed as ``autolycus_mj.envs``).
+
+Importing this package registers ``Autolycus-Depth-v0`` and ``Autolycus-Heading-v0`` (single env entry points
+and batched ``vector_entry_point``); ``gymnasium.make("autolycus_mj:Autolycus-Depth-v0")`` works once
+``autolycus_mj`` imports this package. Registration is idempotent.
+"""
+
+from __future__ import annotations
+
+ENV_IDS: tuple[str, ...] = ("Autolycus-Depth-v0", "Autolycus-Heading-v0")
+
+_SPECS: dict[str, dict[str, object]] = {
+    "Autolycus-Depth-v0": {
+        "entry_point": "autolycus_mj.envs.depth:DepthEnv",
+        "vector_entry_point": "autolycus_mj.envs.vector:DepthVectorEnv",
+        "max_episode_steps": 600,
+    },
+    "Autolycus-Heading-v0": {
+        "entry_point": "autolycus_mj.envs.heading:HeadingEnv",
+        "vector_entry_point": "autolycus_mj.envs.vector:HeadingVectorEnv",
+        "max_episode_steps": 600,
+    },
+}
 
 
 def register_envs() -> None:
-    """Gymnasium entry point; the tasks register themselves when this package is imported."""
+    """Register the Autolycus tasks with Gymnasium (a no-op for ids already registered)."""
+    from gymnasium.envs.registration import register, registry
+
+    for env_id, spec in _SPECS.items():
+        if env_id in registry:
+            continue
+        register(id=env_id, **spec)  # type: ignore[arg-type]
+
+
+register_envs()
