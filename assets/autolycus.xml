@@ -13,9 +13,9 @@
   frame is x north, y west, z up (depth = -z); the vehicle starts 1 m deep.
 
   Mass properties. The <inertial> element between the BEGIN/END GENERATED INERTIAL markers is written
-  by `autolycus-mj model --regenerate` (autolycus_mj/mass_properties.py) from the component table
+  by "autolycus-mj model" with option regenerate (autolycus_mj/mass_properties.py) from the component table
   (autolycus_mj/data/autolycus-components.csv, thesis Table 4-1) and the [mass] switches of
-  autolycus_mj/data/autolycus.toml; do not edit it by hand (`autolycus-mj model --check` tests it).
+  autolycus_mj/data/autolycus.toml; do not edit it by hand ("autolycus-mj model" with option check tests it).
   All geoms are visual only: they have no mass (inertiafromgeom="false") and no contacts.
 
   Hydrodynamics. MuJoCo's own fluid model is off (density = viscosity = 0). Added mass, damping,
@@ -66,7 +66,7 @@
 
     <body name="autolycus" pos="0 0 -1" childclass="autolycus">
       <freejoint name="root"/>
-      <!-- BEGIN GENERATED INERTIAL (autolycus-mj model --regenerate) -->
+      <!-- BEGIN GENERATED INERTIAL (written by: autolycus-mj model, option regenerate) -->
       <inertial pos="0.00534706208 0 -0.00827649667" mass="18.04" fullinertia="0.0484612322 4.01458802 4.02462198 0 -0.000798359146 0"/>
       <!-- END GENERATED INERTIAL -->
 

@@ -73,7 +73,7 @@ __all__ = [
     "to_mujoco",
 ]
 
-BEGIN_MARKER = "<!-- BEGIN GENERATED INERTIAL (autolycus-mj model --regenerate) -->"
+BEGIN_MARKER = "<!-- BEGIN GENERATED INERTIAL (written by: autolycus-mj model, option regenerate) -->"
 END_MARKER = "<!-- END GENERATED INERTIAL -->"
 
 #: SNAME body axes -> MuJoCo body axes (rotation by pi about x).
