@@ -18,7 +18,7 @@ from collections.abc import Sequence
 import mujoco
 import numpy as np
 
-from . import frames
+from . import frames, kernel
 from .effects import EffectArrays, Effects, ThrusterState, thruster_step
 from .hydrodynamics import HydroParams, applied_wrench, generalized_forces
 from .model import build_model, rigid_body, vehicle_bodies
@@ -61,6 +61,8 @@ class Simulator:
         effects: an :class:`Effects` for all vehicles or one per vehicle.
         ballast: W - B in N (positive = heavy); default: the vehicle file's.
         model_path: an alternative MJCF.
+        backend: fluid-force implementation: ``"c"`` (the compiled kernel, :mod:`autolycus_mj.kernel`; raises
+            if it is unavailable), ``"numpy"`` (the reference), or ``"auto"`` (C where available).
     """
 
     def __init__(
@@ -73,7 +75,13 @@ class Simulator:
         effects: Effects | Sequence[Effects] | None = None,
         ballast: float | Sequence[float] | np.ndarray | None = None,
         model_path: str | None = None,
+        backend: str = "auto",
     ) -> None:
+        if backend not in ("auto", "c", "numpy"):
+            raise ValueError(f"backend must be 'auto', 'c' or 'numpy', got {backend!r}")
+        if backend == "c" and not kernel.available():
+            raise RuntimeError(f"backend 'c': the compiled fluid kernel is unavailable ({kernel.unavailable_reason})")
+        self.backend = "c" if backend == "c" or (backend == "auto" and kernel.available()) else "numpy"
         self.vehicle = vehicle if vehicle is not None else load_vehicle()
         self.model = build_model(n, model_path)
         if dt is not None:
@@ -86,6 +94,11 @@ class Simulator:
         if len(bodies) != n or self.model.nq != 7 * n or self.model.nv != 6 * n:
             raise ValueError("model must hold exactly one free joint per vehicle")
         self.rigid = rigid_body(self.model, bodies[0])
+        # the compiled kernel, bound once to this MjData (None: numpy backend)
+        self._runner = kernel.Runner(self.model, self.data, n, _RUNAWAY_SPEED) if self.backend == "c" else None
+        self._native_ready = False  # C stepping starts after one mj_step through the bindings has succeeded
+        self._chunk = max(1, 100_000 // n)  # physics steps per C call (keeps Ctrl-C responsive)
+        self._opt = self.model.opt
         self.set_parameters(coefficients=coefficients, effects=effects, ballast=ballast)
         self.command = np.zeros((n, len(self.vehicle.thrusters)))
         self.thrust = np.zeros_like(self.command)
@@ -134,6 +147,17 @@ class Simulator:
             )
         if old is None or old.effects.delay.tolist() != eff.delay.tolist():
             self.thruster_state = ThrusterState.initial(eff, self.n, self.dt)
+        if self._runner is not None:
+            # dead time: the numpy thruster model runs every step and hands the kernel the acting thrust;
+            # otherwise the kernel applies the static map (and the first-order lag) itself
+            if np.any(eff.delay > 0):
+                mode = kernel.THRUST_GIVEN
+            elif np.any(eff.tau > 0):
+                mode = kernel.THRUST_LAG
+            else:
+                mode = kernel.THRUST_MAP
+            self._packed_dt = self.dt
+            self._runner.set_params(kernel.pack(self.params, self._packed_dt), mode)
 
     @property
     def effects(self) -> Effects | Sequence[Effects]:
@@ -187,6 +211,10 @@ class Simulator:
     # ---------------------------------------------------------------- dynamics
     def forces(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """At the current state and acting thrust: (tau_other, nu_dot, tau_applied) in SNAME body axes."""
+        if self._runner is not None:
+            packed = self._runner.params
+            qfrc, nu_dot, tau_other = kernel.fluid_qfrc(self.data.qpos, self.data.qvel, self.thrust, packed)
+            return tau_other, nu_dot, qfrc
         qpos = self.data.qpos.reshape(self.n, 7)
         qvel = self.data.qvel.reshape(self.n, 6)
         r_s = frames.quat_to_matrix(qpos[:, 3:7] * frames._FLIP)
@@ -201,18 +229,69 @@ class Simulator:
 
     def step(self, nsteps: int = 1) -> None:
         """Advance nsteps physics steps with the current command."""
-        for _ in range(nsteps):
-            self.thrust = thruster_step(self.params.effects, self.thruster_state, self.command, self.dt)
-            _, self.nu_dot, qfrc = self.forces()
-            self.data.qfrc_applied[:] = qfrc.ravel()
-            mujoco.mj_step(self.model, self.data)
-            self._check()
+        runner = self._runner
+        if runner is None:
+            for _ in range(nsteps):
+                self.thrust = thruster_step(self.params.effects, self.thruster_state, self.command, self.dt)
+                _, self.nu_dot, qfrc = self.forces()
+                self.data.qfrc_applied[:] = qfrc.ravel()
+                mujoco.mj_step(self.model, self.data)
+                self._check()
+            return
+        if nsteps <= 0:
+            return
+        if runner.data is not self.data or runner.model is not self.model:  # replaced: bind the kernel anew
+            self._runner = runner = kernel.Runner(self.model, self.data, self.n, _RUNAWAY_SPEED)
+            self._native_ready = False
+            self._opt = self.model.opt
+            self.set_parameters()
+        elif self._opt.timestep != self._packed_dt:  # dt changed: the thruster-lag factor depends on it
+            self.set_parameters()
+        model, data = self.model, self.data
+        np.copyto(runner.command, self.command)
+        if runner.thrust_mode == kernel.THRUST_GIVEN:  # dead time: the numpy thruster model every step
+            try:
+                for _ in range(nsteps):
+                    self.thrust = thruster_step(self.params.effects, self.thruster_state, self.command, self.dt)
+                    np.copyto(runner.thrust, self.thrust)
+                    runner.forces_to_qfrc_applied()
+                    mujoco.mj_step(model, data)
+                    if runner.check() >= 0:
+                        self._check()
+            finally:
+                self.nu_dot = runner.nudot.copy()
+            return
+        np.copyto(runner.thrust, self.thruster_state.thrust)
+        done = 0
+        try:
+            while done < nsteps:
+                if runner.native and self._native_ready:
+                    k = runner.run_raw(runner.ctx_addr, min(nsteps - done, self._chunk), 1)
+                    if k >= 0:  # -2: a global MuJoCo callback is set, so step through the bindings
+                        done += k
+                        if runner.ctx.bad >= 0:
+                            self._check()
+                        continue
+                    if k == -1:
+                        raise RuntimeError("fluid kernel: parameter size mismatch")
+                runner.forces_to_qfrc_applied()
+                mujoco.mj_step(model, data)
+                self._native_ready = True
+                done += 1
+                if runner.check() >= 0:
+                    self._check()
+        finally:
+            self.thrust = runner.thrust.copy()
+            self.thruster_state.thrust = self.thrust
+            self.nu_dot = runner.nudot.copy()
 
     def _check(self) -> None:
         qvel = self.data.qvel
-        if np.all(np.isfinite(qvel)) and np.all(np.isfinite(self.data.qpos)) and np.max(np.abs(qvel)) < _RUNAWAY_SPEED:
+        # max |qvel| is NaN (so not < the limit) when any qvel is NaN
+        if np.abs(qvel).max() < _RUNAWAY_SPEED and np.isfinite(self.data.qpos).all():
             return
-        bad = np.argmax(~np.isfinite(qvel.reshape(self.n, 6)).all(axis=1) | (np.abs(qvel.reshape(self.n, 6)).max(axis=1) >= _RUNAWAY_SPEED))
+        q6 = qvel.reshape(self.n, 6)
+        bad = np.argmax(~np.isfinite(q6).all(axis=1) | (np.abs(q6).max(axis=1) >= _RUNAWAY_SPEED))
         with np.errstate(all="ignore"):
             eta, nu = self.state()
         reason = "non-finite state" if not np.all(np.isfinite(qvel)) else f"speed above {_RUNAWAY_SPEED}"

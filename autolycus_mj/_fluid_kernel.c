@@ -1,0 +1,337 @@
+/*
+ * Fluid forces on N Autolycus vehicles, per physics step: a plain-C transcription of the numpy reference
+ * (autolycus_mj.hydrodynamics.generalized_forces + applied_wrench + frames.body_wrench_to_qfrc, as used by
+ * Simulator.forces). No Python API and no MuJoCo headers: autolycus_mj/kernel.py compiles this file with the
+ * system C compiler and loads it with ctypes.
+ *
+ * Per vehicle, from the free-joint state (qpos 7, qvel 6, MuJoCo z-up frames) and the acting thrust (4):
+ *   R      SNAME body-to-earth rotation from the quaternion (w, x, -y, -z)
+ *   nu     SNAME body velocity; nu_r = nu - R^T v_current
+ *   tau    = T thrust + damping(nu_r) + restoring(R, depth) - C_A(nu_r) nu_r - C_RB(nu) nu - M_A a_c
+ *   nu_dot = (M_RB + M_A)^-1 tau
+ *   app    = tau - [W down, r_g x W down] + C_RB(nu) nu - M_A nu_dot
+ *   qfrc   = [F (R app_f), F app_m],  F = diag(1, -1, -1)
+ *
+ * The parameter vector is [shared block (AFK_NSHARED) | vehicle 0 (AFK_NPER) | vehicle 1 | ...]; the layout
+ * below is mirrored by kernel.pack(). Change AFK_ABI whenever it changes.
+ *
+ * afk_run() additionally loops over physics steps, calling MuJoCo's mj_step through a function pointer that
+ * the Python side takes from the already-loaded libmujoco, and checks the state after every step.
+ */
+
+#include <math.h>
+#include <stddef.h>
+
+#define AFK_ABI 7
+
+/* shared block */
+#define S_MASS 0
+#define S_RG 1       /* 3 */
+#define S_INERTIA 4  /* 3x3 row-major, about the origin */
+#define S_RB 13      /* 3 */
+#define S_TM 16      /* 6x4 row-major thrust matrix */
+#define S_WEIGHT 40
+#define AFK_NSHARED 41
+
+/* per-vehicle block */
+#define P_MINV 0     /* 6x6 (M_RB + M_A)^-1 */
+#define P_MA 36      /* 6x6 M_A */
+#define P_QUAD 72    /* 6: Xuu Yvv Zww Kpp Mqq Nrr */
+#define P_CROSS 78   /* 2: Mww Nvv */
+#define P_LIN 80     /* 6: Xu Yv Zw Kp Mq Nr (+ linear_damping effect) */
+#define P_BUOY 86    /* B = W - ballast */
+#define P_DB 87      /* buoyancy_offset.dB */
+#define P_DBDZ 88    /* buoyancy_depth.dB_dz */
+#define P_Z0 89      /* buoyancy_depth.z0 */
+#define P_CUR 90     /* 3: earth-frame current (SNAME) */
+#define P_CG 93      /* 3: cg_offset */
+#define P_GAIN 96    /* 4: thrust_gain */
+#define P_ETA 100    /* reverse_thrust_loss.eta */
+#define P_ALPHA 101  /* thruster_lag: 1 - exp(-dt / tau), 1 where tau = 0 */
+#define AFK_NPER 102
+
+int afk_abi(void) { return AFK_ABI; }
+int afk_nshared(void) { return AFK_NSHARED; }
+int afk_nper(void) { return AFK_NPER; }
+
+static inline void cross3(const double *a, const double *b, double *out) {
+    out[0] = a[1] * b[2] - a[2] * b[1];
+    out[1] = a[2] * b[0] - a[0] * b[2];
+    out[2] = a[0] * b[1] - a[1] * b[0];
+}
+
+static inline void matvec6(const double *m, const double *v, double *out) {
+    for (int i = 0; i < 6; i++) {
+        const double *r = m + 6 * i;
+        out[i] = r[0] * v[0] + r[1] * v[1] + r[2] * v[2] + r[3] * v[3] + r[4] * v[4] + r[5] * v[5];
+    }
+}
+
+/* C_RB(nu) nu about the origin. */
+static inline void rigid_coriolis(const double *S, const double *nu, double *out) {
+    const double m = S[S_MASS];
+    const double *rg = S + S_RG, *I = S + S_INERTIA;
+    const double *v = nu, *w = nu + 3;
+    double wv[3], wrg[3], wwrg[3], iw[3], wiw[3], rgwv[3];
+    cross3(w, v, wv);
+    cross3(w, rg, wrg);
+    cross3(w, wrg, wwrg);
+    for (int i = 0; i < 3; i++) iw[i] = I[3 * i] * w[0] + I[3 * i + 1] * w[1] + I[3 * i + 2] * w[2];
+    cross3(w, iw, wiw);
+    cross3(rg, wv, rgwv);
+    for (int i = 0; i < 3; i++) {
+        out[i] = m * (wv[i] + wwrg[i]);
+        out[3 + i] = wiw[i] + m * rgwv[i];
+    }
+}
+
+/* One vehicle. tau_out may be NULL. */
+static void vehicle_forces(const double *S, const double *P, const double *qp, const double *qv, const double *th,
+                           double *qfrc, double *nudot, double *tau_out) {
+    /* SNAME rotation from the MuJoCo quaternion (same formula as frames.quat_to_matrix, no normalisation) */
+    const double qw = qp[3], qx = qp[4], qy = -qp[5], qz = -qp[6];
+    double R[9];
+    R[0] = 1 - 2 * (qy * qy + qz * qz);
+    R[1] = 2 * (qx * qy - qw * qz);
+    R[2] = 2 * (qx * qz + qw * qy);
+    R[3] = 2 * (qx * qy + qw * qz);
+    R[4] = 1 - 2 * (qx * qx + qz * qz);
+    R[5] = 2 * (qy * qz - qw * qx);
+    R[6] = 2 * (qx * qz - qw * qy);
+    R[7] = 2 * (qy * qz + qw * qx);
+    R[8] = 1 - 2 * (qx * qx + qy * qy);
+    const double depth = -qp[2];
+    const double vw[3] = {qv[0], -qv[1], -qv[2]};
+    double nu[6], nr[6], extra[6] = {0, 0, 0, 0, 0, 0};
+    for (int i = 0; i < 3; i++) nu[i] = R[i] * vw[0] + R[3 + i] * vw[1] + R[6 + i] * vw[2];
+    nu[3] = qv[3];
+    nu[4] = -qv[4];
+    nu[5] = -qv[5];
+    for (int i = 0; i < 6; i++) nr[i] = nu[i];
+
+    const double *ma = P + P_MA;
+    const double *cur = P + P_CUR;
+    if (cur[0] != 0.0 || cur[1] != 0.0 || cur[2] != 0.0) {
+        double vc[3], ac[3];
+        for (int i = 0; i < 3; i++) vc[i] = R[i] * cur[0] + R[3 + i] * cur[1] + R[6 + i] * cur[2];
+        for (int i = 0; i < 3; i++) nr[i] -= vc[i];
+        cross3(nu + 3, vc, ac); /* a_c = w x v_c: body-frame rate of change of the current */
+        for (int i = 0; i < 6; i++) extra[i] = -(ma[6 * i] * ac[0] + ma[6 * i + 1] * ac[1] + ma[6 * i + 2] * ac[2]);
+    }
+
+    /* thrust */
+    double tt[6];
+    const double *tm = S + S_TM;
+    for (int i = 0; i < 6; i++)
+        tt[i] = tm[4 * i] * th[0] + tm[4 * i + 1] * th[1] + tm[4 * i + 2] * th[2] + tm[4 * i + 3] * th[3];
+
+    /* damping (coefficients <= 0) */
+    double dmp[6];
+    const double *quad = P + P_QUAD, *lin = P + P_LIN, *crs = P + P_CROSS;
+    for (int i = 0; i < 6; i++) dmp[i] = quad[i] * nr[i] * fabs(nr[i]) + lin[i] * nr[i];
+    dmp[4] += crs[0] * nr[2] * fabs(nr[2]); /* Mww w|w| */
+    dmp[5] += crs[1] * nr[1] * fabs(nr[1]); /* Nvv v|v| */
+
+    /* restoring: buoyancy at r_b, weight at r_g, cg_offset moment */
+    const double *down = R + 6; /* earth z (down) in body axes */
+    double dz = depth - P[P_Z0];
+    if (!(dz > 0.0)) dz = dz != dz ? dz : 0.0; /* np.maximum(dz, 0) (propagates NaN) */
+    const double b = P[P_BUOY] + P[P_DB] - P[P_DBDZ] * dz;
+    const double W = S[S_WEIGHT];
+    double fb[3], fw[3], rst[6], mb[3], moff[3], mw[3];
+    for (int i = 0; i < 3; i++) {
+        fb[i] = -b * down[i];
+        fw[i] = W * down[i];
+    }
+    cross3(S + S_RB, fb, mb);
+    cross3(P + P_CG, fw, moff);
+    cross3(S + S_RG, fw, mw);
+    for (int i = 0; i < 3; i++) {
+        rst[i] = fb[i] + fw[i];
+        rst[3 + i] = mb[i] + moff[i] + mw[i];
+    }
+
+    /* added-mass Coriolis (Kirchhoff form), about nu_r */
+    double pm[6], ca[6], t1[3], t2[3];
+    matvec6(ma, nr, pm);
+    cross3(nr + 3, pm, ca);
+    cross3(nr, pm, t1);
+    cross3(nr + 3, pm + 3, t2);
+    for (int i = 0; i < 3; i++) ca[3 + i] = t1[i] + t2[i];
+
+    double crb[6];
+    rigid_coriolis(S, nu, crb);
+
+    double tau[6];
+    for (int i = 0; i < 6; i++) tau[i] = tt[i] + dmp[i] + rst[i] - ca[i] - crb[i] + extra[i];
+    matvec6(P + P_MINV, tau, nudot);
+    if (tau_out)
+        for (int i = 0; i < 6; i++) tau_out[i] = tau[i];
+
+    /* applied wrench: MuJoCo applies the weight and C_RB itself; M_A nu_dot = M_A (M_RB + M_A)^-1 tau */
+    double inert[6], app[6];
+    matvec6(ma, nudot, inert);
+    for (int i = 0; i < 3; i++) {
+        app[i] = tau[i] - fw[i] + crb[i] - inert[i];
+        app[3 + i] = tau[3 + i] - mw[i] + crb[3 + i] - inert[3 + i];
+    }
+    double fws[3];
+    for (int i = 0; i < 3; i++) fws[i] = R[3 * i] * app[0] + R[3 * i + 1] * app[1] + R[3 * i + 2] * app[2];
+    qfrc[0] = fws[0];
+    qfrc[1] = -fws[1];
+    qfrc[2] = -fws[2];
+    qfrc[3] = app[3];
+    qfrc[4] = -app[4];
+    qfrc[5] = -app[5];
+}
+
+/*
+ * The fluid forces of n vehicles as free-joint generalized forces.
+ * params: [shared | n x per-vehicle], nparams = AFK_NSHARED + n AFK_NPER (checked: returns -1 if not).
+ * qpos (n x 7), qvel (n x 6), thrust (n x 4) acting thrust; out: qfrc (n x 6), nudot (n x 6),
+ * tau (n x 6, SNAME tau_other; may be NULL). Returns 0.
+ */
+int afk_fluid_qfrc(int n, const double *qpos, const double *qvel, const double *thrust, const double *params,
+                   int nparams, double *qfrc, double *nudot, double *tau) {
+    if (nparams != AFK_NSHARED + n * AFK_NPER) return -1;
+    const double *S = params, *P = params + AFK_NSHARED;
+    for (int k = 0; k < n; k++)
+        vehicle_forces(S, P + (size_t)k * AFK_NPER, qpos + 7 * (size_t)k, qvel + 6 * (size_t)k,
+                       thrust + 4 * (size_t)k, qfrc + 6 * (size_t)k, nudot + 6 * (size_t)k,
+                       tau ? tau + 6 * (size_t)k : NULL);
+    return 0;
+}
+
+/*
+ * SNAME state of n vehicles, as frames.mujoco_to_sname: eta (n x 6) = (x, y, z, phi, theta, psi) earth-fixed,
+ * nu (n x 6) = (u, v, w, p, q, r) body-fixed.
+ */
+void afk_state(int n, const double *qpos, const double *qvel, double *eta, double *nu) {
+    for (int k = 0; k < n; k++) {
+        const double *qp = qpos + 7 * (size_t)k, *qv = qvel + 6 * (size_t)k;
+        double *e = eta + 6 * (size_t)k, *v = nu + 6 * (size_t)k;
+        const double qw = qp[3], qx = qp[4], qy = -qp[5], qz = -qp[6];
+        double R[9];
+        R[0] = 1 - 2 * (qy * qy + qz * qz);
+        R[1] = 2 * (qx * qy - qw * qz);
+        R[2] = 2 * (qx * qz + qw * qy);
+        R[3] = 2 * (qx * qy + qw * qz);
+        R[4] = 1 - 2 * (qx * qx + qz * qz);
+        R[5] = 2 * (qy * qz - qw * qx);
+        R[6] = 2 * (qx * qz - qw * qy);
+        R[7] = 2 * (qy * qz + qw * qx);
+        R[8] = 1 - 2 * (qx * qx + qy * qy);
+        const double vw[3] = {qv[0], -qv[1], -qv[2]};
+        for (int i = 0; i < 3; i++) v[i] = R[i] * vw[0] + R[3 + i] * vw[1] + R[6 + i] * vw[2];
+        v[3] = qv[3];
+        v[4] = -qv[4];
+        v[5] = -qv[5];
+        double s = R[6];
+        s = s > 1.0 ? 1.0 : (s < -1.0 ? -1.0 : s);
+        e[0] = qp[0];
+        e[1] = -qp[1];
+        e[2] = -qp[2];
+        e[3] = atan2(R[7], R[8]);
+        e[4] = -asin(s);
+        e[5] = atan2(R[3], R[0]);
+    }
+}
+
+/*
+ * State check, as Simulator._check: returns -1 if every qpos is finite and every |qvel| < limit; otherwise
+ * the first vehicle with a non-finite or runaway qvel (0 if only qpos is bad).
+ */
+int afk_check(int n, const double *qpos, const double *qvel, double limit) {
+    int ok = 1;
+    for (int i = 0; i < 7 * n; i++)
+        if (!isfinite(qpos[i])) ok = 0;
+    for (int i = 0; i < 6 * n; i++)
+        if (!(fabs(qvel[i]) < limit)) ok = 0;
+    if (ok) return -1;
+    for (int k = 0; k < n; k++)
+        for (int i = 0; i < 6; i++)
+            if (!(fabs(qvel[6 * k + i]) < limit)) return k;
+    return 0;
+}
+
+/* Thrust modes of afk_run. */
+#define AFK_THRUST_GIVEN 0 /* thrust buffer holds the acting thrust */
+#define AFK_THRUST_MAP 1   /* thrust = static map (gain, reverse loss) of the command */
+#define AFK_THRUST_LAG 2   /* thrust += alpha (map(command) - thrust): first-order lag */
+
+typedef void (*afk_step_fn)(const void *m, void *d);
+
+/* Everything afk_run needs, set up once by kernel.py (pointers into MjData are stable for its lifetime). */
+typedef struct {
+    int n;
+    int thrust_mode;
+    int nparams;
+    int nguards;
+    double limit;
+    afk_step_fn step;           /* mj_step (NULL: afk_run can only compute forces) */
+    const void *m;              /* mjModel* */
+    void *d;                    /* mjData* */
+    const double *qpos;         /* d->qpos */
+    const double *qvel;         /* d->qvel */
+    double *qfrc_applied;       /* d->qfrc_applied */
+    const double *params;       /* [shared | per vehicle] */
+    const double *command;      /* n x 4 */
+    double *thrust;             /* n x 4, in/out */
+    double *nudot;              /* n x 6, out */
+    void *const *const *guards; /* addresses of global callback pointers that must be NULL or ... */
+    void *const *guard_values;  /* ... these values (MuJoCo's own, e.g. its mjcb_time timer) to step here */
+    int bad;                    /* out: -1, or the vehicle that failed the check after the last step */
+    int steps;                  /* out: steps taken by the last call */
+} afk_ctx;
+
+int afk_ctx_size(void) { return (int)sizeof(afk_ctx); }
+
+static void update_thrust(afk_ctx *c) {
+    if (c->thrust_mode == AFK_THRUST_GIVEN) return;
+    const double *P = c->params + AFK_NSHARED;
+    for (int k = 0; k < c->n; k++) {
+        const double *pk = P + (size_t)k * AFK_NPER;
+        const double *cmd = c->command + 4 * (size_t)k;
+        double *th = c->thrust + 4 * (size_t)k;
+        for (int j = 0; j < 4; j++) {
+            double t = cmd[j] * pk[P_GAIN + j];
+            if (t < 0.0) t = t * pk[P_ETA];
+            th[j] = c->thrust_mode == AFK_THRUST_LAG ? th[j] + pk[P_ALPHA] * (t - th[j]) : t;
+        }
+    }
+}
+
+/*
+ * stepping != 0: advance nsteps physics steps: [thrust update, fluid forces -> qfrc_applied, mj_step, check]
+ * each, stopping after a step that fails the check. Returns the steps taken; sets c->bad and c->steps.
+ * stepping == 0: only the first two, once (nsteps ignored); returns 0.
+ * Returns -2 without doing anything if a guarded global callback is set to something other than MuJoCo's own
+ * (a Python callback may have been installed: the caller then steps through the bindings),
+ * -1 on a parameter-size mismatch.
+ */
+int afk_run(afk_ctx *c, int nsteps, int stepping) {
+    c->bad = -1;
+    c->steps = 0;
+    if (c->nparams != AFK_NSHARED + c->n * AFK_NPER) return -1;
+    const double *S = c->params, *P = c->params + AFK_NSHARED;
+    if (!stepping) {
+        update_thrust(c);
+        afk_fluid_qfrc(c->n, c->qpos, c->qvel, c->thrust, c->params, c->nparams, c->qfrc_applied, c->nudot, NULL);
+        return 0;
+    }
+    if (c->step == NULL) return -1;
+    for (int g = 0; g < c->nguards; g++)
+        if (*c->guards[g] != NULL && *c->guards[g] != c->guard_values[g]) return -2;
+    for (int s = 0; s < nsteps; s++) {
+        update_thrust(c);
+        for (int k = 0; k < c->n; k++)
+            vehicle_forces(S, P + (size_t)k * AFK_NPER, c->qpos + 7 * (size_t)k, c->qvel + 6 * (size_t)k,
+                           c->thrust + 4 * (size_t)k, c->qfrc_applied + 6 * (size_t)k, c->nudot + 6 * (size_t)k,
+                           NULL);
+        c->step(c->m, c->d);
+        c->steps = s + 1;
+        c->bad = afk_check(c->n, c->qpos, c->qvel, c->limit);
+        if (c->bad >= 0) break;
+    }
+    return c->steps;
+}

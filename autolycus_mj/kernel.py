@@ -1,0 +1,444 @@
+"""The compiled fluid-force kernel: ``_fluid_kernel.c`` built on first use and loaded with ctypes.
+
+The C file is a transcription of the numpy reference (:func:`hydrodynamics.generalized_forces`,
+:func:`hydrodynamics.applied_wrench`, :func:`frames.body_wrench_to_qfrc`), so that a physics step of the
+full model costs about as much as a bare ``mj_step``. It is compiled with the system C compiler
+(``$CC``, else ``cc``, ``gcc`` or ``clang``; ``-O2 -ffp-contract=off``) into a cache folder
+(``$AUTOLYCUS_MJ_CACHE``, else ``$XDG_CACHE_HOME/autolycus_mj``, else ``~/.cache/autolycus_mj``), under a name
+keyed by a hash of the source, the flags and the platform; the build goes to a temporary file that is renamed
+into place, so parallel processes are safe. Without a compiler, or if the build fails, :func:`available` is
+False, :data:`unavailable_reason` says why, and the simulator uses numpy. ``AUTOLYCUS_MJ_KERNEL=numpy`` turns
+the kernel off.
+
+Stepping in C (:class:`Runner`): the kernel can also loop over physics steps itself, calling ``mj_step`` of the
+libmujoco that the ``mujoco`` package has already loaded (found with ``RTLD_NOLOAD``, so it is the same
+library instance). Such a call bypasses the Python bindings' error interception, so it is only used where
+``mj_step`` has nothing to fail on (see :func:`native_step_safe`) and while no global MuJoCo callback is set
+other than to MuJoCo's own (checked in C at every call); otherwise the simulator steps through the bindings.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import glob
+import hashlib
+import os
+import platform
+import shutil
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from .hydrodynamics import HydroParams
+
+__all__ = [
+    "NPER",
+    "NSHARED",
+    "Runner",
+    "THRUST_GIVEN",
+    "THRUST_LAG",
+    "THRUST_MAP",
+    "available",
+    "check",
+    "fluid_qfrc",
+    "native_step_available",
+    "native_step_safe",
+    "pack",
+    "unavailable_reason",
+]
+
+ABI = 7
+NSHARED = 41
+NPER = 102
+THRUST_GIVEN, THRUST_MAP, THRUST_LAG = 0, 1, 2
+
+SOURCE = Path(__file__).with_name("_fluid_kernel.c")
+CFLAGS = ("-O2", "-shared", "-fPIC", "-std=c99", "-ffp-contract=off", "-fno-math-errno")
+
+# Global MuJoCo callbacks: if any is set, other than to MuJoCo's own (mjcb_time holds its timer), mj_step may
+# call back into Python (whose errors escape through mju_error), so the C stepping loop refuses to run and the
+# simulator steps through the bindings.
+_GUARDED_GLOBALS = (
+    "mjcb_passive",
+    "mjcb_control",
+    "mjcb_contactfilter",
+    "mjcb_sensor",
+    "mjcb_time",
+    "mjcb_act_dyn",
+    "mjcb_act_gain",
+    "mjcb_act_bias",
+    "mju_user_warning",
+    "mju_user_error",
+)
+
+unavailable_reason: str | None = None  # why available() is False (None until the first call)
+native_step_reason: str | None = None  # why native_step_available() is False
+
+_lib: ctypes.CDLL | None = None
+_loaded = False
+_mj_step_addr: int | None = None
+_guards: ctypes.Array[ctypes.c_void_p] | None = None
+_guard_values: ctypes.Array[ctypes.c_void_p] | None = None
+_native_loaded = False
+
+_dptr = ctypes.POINTER(ctypes.c_double)
+
+
+class _Ctx(ctypes.Structure):
+    """Mirror of ``afk_ctx`` in the C file."""
+
+    _fields_ = [
+        ("n", ctypes.c_int),
+        ("thrust_mode", ctypes.c_int),
+        ("nparams", ctypes.c_int),
+        ("nguards", ctypes.c_int),
+        ("limit", ctypes.c_double),
+        ("step", ctypes.c_void_p),
+        ("m", ctypes.c_void_p),
+        ("d", ctypes.c_void_p),
+        ("qpos", ctypes.c_void_p),
+        ("qvel", ctypes.c_void_p),
+        ("qfrc_applied", ctypes.c_void_p),
+        ("params", ctypes.c_void_p),
+        ("command", ctypes.c_void_p),
+        ("thrust", ctypes.c_void_p),
+        ("nudot", ctypes.c_void_p),
+        ("guards", ctypes.c_void_p),
+        ("guard_values", ctypes.c_void_p),
+        ("bad", ctypes.c_int),
+        ("steps", ctypes.c_int),
+    ]
+
+
+def cache_dir() -> Path:
+    env = os.environ.get("AUTOLYCUS_MJ_CACHE")
+    if env:
+        return Path(env)
+    xdg = os.environ.get("XDG_CACHE_HOME")
+    base = Path(xdg) if xdg else Path.home() / ".cache"
+    return base / "autolycus_mj"
+
+
+def _compiler() -> str | None:
+    cc = os.environ.get("CC")
+    if cc and shutil.which(cc):
+        return shutil.which(cc)
+    for name in ("cc", "gcc", "clang"):
+        path = shutil.which(name)
+        if path:
+            return path
+    return None
+
+
+def _library_name(src: bytes, cc: str) -> str:
+    key = hashlib.sha256()
+    for part in (src, " ".join(CFLAGS).encode(), cc.encode(), sys.platform.encode(), platform.machine().encode()):
+        key.update(part)
+        key.update(b"\0")
+    suffix = ".dylib" if sys.platform == "darwin" else ".dll" if sys.platform == "win32" else ".so"
+    return f"fluid_kernel-{key.hexdigest()[:16]}{suffix}"
+
+
+def _build(cc: str, out: Path) -> None:
+    """Compile into a temporary file next to ``out``, then rename it into place (atomic)."""
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=out.stem + ".", suffix=".tmp" + out.suffix, dir=out.parent)
+    os.close(fd)
+    try:
+        cmd = [cc, *CFLAGS, str(SOURCE), "-o", tmp, "-lm"]
+        res = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+        if res.returncode != 0:
+            raise RuntimeError(f"`{' '.join(cmd)}` failed ({res.returncode}): {res.stderr.strip()[:2000]}")
+        os.chmod(tmp, 0o755)  # mkstemp made it 0600
+        os.replace(tmp, out)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+
+
+def _load() -> ctypes.CDLL:
+    src = SOURCE.read_bytes()
+    cc = _compiler()
+    if cc is None:
+        raise RuntimeError("no C compiler found ($CC, cc, gcc, clang)")
+    name = _library_name(src, cc)
+    path = cache_dir() / name
+    if not path.is_file():
+        try:
+            _build(cc, path)
+        except OSError:  # cache folder not writable: build into a per-user temporary folder instead
+            path = Path(tempfile.gettempdir()) / f"autolycus_mj-{os.getuid() if hasattr(os, 'getuid') else 0}" / name
+            if not path.is_file():
+                _build(cc, path)
+    lib = ctypes.CDLL(str(path))
+    lib.afk_abi.restype = ctypes.c_int
+    lib.afk_nshared.restype = ctypes.c_int
+    lib.afk_nper.restype = ctypes.c_int
+    lib.afk_ctx_size.restype = ctypes.c_int
+    got = (lib.afk_abi(), lib.afk_nshared(), lib.afk_nper(), lib.afk_ctx_size())
+    want = (ABI, NSHARED, NPER, ctypes.sizeof(_Ctx))
+    if got != want:
+        raise RuntimeError(f"kernel {path} has (abi, nshared, nper, ctx size) = {got}, expected {want}")
+    lib.afk_fluid_qfrc.restype = ctypes.c_int
+    lib.afk_fluid_qfrc.argtypes = [ctypes.c_int, _dptr, _dptr, _dptr, _dptr, ctypes.c_int, _dptr, _dptr, _dptr]
+    lib.afk_check.restype = ctypes.c_int
+    lib.afk_check.argtypes = [ctypes.c_int, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_double]
+    lib.afk_state.restype = None
+    lib.afk_state.argtypes = [ctypes.c_int, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p]
+    lib.afk_run.restype = ctypes.c_int
+    lib.afk_run.argtypes = [ctypes.c_void_p, ctypes.c_int, ctypes.c_int]
+    return lib
+
+
+def available() -> bool:
+    """Whether the compiled kernel can be used (builds and loads it on the first call)."""
+    global _lib, _loaded, unavailable_reason
+    if not _loaded:
+        _loaded = True
+        if os.environ.get("AUTOLYCUS_MJ_KERNEL", "").strip().lower() == "numpy":
+            unavailable_reason = "disabled by AUTOLYCUS_MJ_KERNEL=numpy"
+        else:
+            try:
+                _lib = _load()
+            except Exception as exc:  # noqa: BLE001 - any build or load failure means: use numpy
+                unavailable_reason = f"{type(exc).__name__}: {exc}"
+    return _lib is not None
+
+
+def _library() -> ctypes.CDLL:
+    if not available():
+        raise RuntimeError(f"the compiled fluid kernel is unavailable: {unavailable_reason}")
+    assert _lib is not None
+    return _lib
+
+
+def native_step_available() -> bool:
+    """Whether mj_step of the loaded libmujoco can be called from C (for :class:`Runner`)."""
+    global _native_loaded, _mj_step_addr, _guards, _guard_values, native_step_reason
+    if not _native_loaded:
+        _native_loaded = True
+        try:
+            if not hasattr(os, "RTLD_NOLOAD"):
+                raise RuntimeError("this platform has no RTLD_NOLOAD")
+            folder = os.path.dirname(mujoco.__file__)
+            pattern = "libmujoco*.dylib" if sys.platform == "darwin" else "libmujoco.so*"
+            candidates = sorted(glob.glob(os.path.join(folder, pattern)))
+            lib = None
+            for cand in candidates:
+                try:  # only succeeds for the library the bindings have already loaded
+                    lib = ctypes.CDLL(cand, mode=os.RTLD_NOLOAD | os.RTLD_NOW)
+                    break
+                except OSError:
+                    continue
+            if lib is None:
+                raise RuntimeError(f"no loaded libmujoco among {candidates}")
+            _mj_step_addr = ctypes.cast(lib.mj_step, ctypes.c_void_p).value
+            ptrs = [ctypes.c_void_p.in_dll(lib, g) for g in _GUARDED_GLOBALS]
+            _guards = (ctypes.c_void_p * len(ptrs))(*[ctypes.addressof(p) for p in ptrs])
+            # the value allowed besides NULL: MuJoCo's own (the one there unless set from Python)
+            allowed = [
+                None if getattr(mujoco, f"get_{g}", lambda: None)() is not None else p.value
+                for g, p in zip(_GUARDED_GLOBALS, ptrs, strict=True)
+            ]
+            _guard_values = (ctypes.c_void_p * len(ptrs))(*allowed)
+        except Exception as exc:  # noqa: BLE001
+            _mj_step_addr = None
+            native_step_reason = f"{type(exc).__name__}: {exc}"
+    return _mj_step_addr is not None
+
+
+def native_step_safe(model: mujoco.MjModel) -> bool:
+    """Whether mj_step of this model can be called without the bindings' error interception.
+
+    mj_step raises a MuJoCo error only for a bad model or an exhausted arena (contacts, constraints, plugins);
+    a model without possible contacts, constraints, tendons, flexes or plugins uses the same memory every step.
+    """
+    contacts = bool(np.any(model.geom_contype != 0) or np.any(model.geom_conaffinity != 0))
+    contacts = contacts and not (int(model.opt.disableflags) & int(mujoco.mjtDisableBit.mjDSBL_CONTACT))
+    return not (
+        contacts
+        or model.neq
+        or model.ntendon
+        or model.nflex
+        or model.nplugin
+        or bool(np.any(model.jnt_limited))
+        or bool(np.any(model.dof_frictionloss))
+    )
+
+
+def pack(params: HydroParams, dt: float | None = None) -> np.ndarray:
+    """The kernel's parameter vector ``[shared | vehicle 0 | vehicle 1 | ...]`` (float64, C-contiguous).
+
+    ``dt`` sets the thruster-lag factor ``1 - exp(-dt / tau)`` (1 where tau = 0, or without dt).
+    """
+    n = params.n
+    tm = np.asarray(params.thrust_matrix, dtype=float)
+    if tm.shape != (6, 4):
+        raise ValueError(f"the kernel needs a (6, 4) thrust matrix, got {tm.shape}")
+    rigid = params.rigid
+    shared = np.concatenate(
+        [
+            [rigid.mass],
+            np.asarray(rigid.r_g, dtype=float).reshape(3),
+            np.asarray(rigid.inertia, dtype=float).reshape(9),
+            np.asarray(params.r_b, dtype=float).reshape(3),
+            tm.reshape(24),
+            [params.weight],
+        ]
+    )
+    e = params.effects
+    if dt is None:
+        alpha = np.ones(n)
+    else:
+        alpha = np.where(e.tau > 0, 1.0 - np.exp(-dt / np.maximum(e.tau, 1e-12)), 1.0)
+    per = np.concatenate(
+        [
+            params.m_total_inv.reshape(n, 36),
+            params.m_a.reshape(n, 36),
+            params.quad.reshape(n, 6),
+            params.cross.reshape(n, 2),
+            params.linear.reshape(n, 6),
+            params.buoyancy.reshape(n, 1),
+            e.dB.reshape(n, 1),
+            e.dB_dz.reshape(n, 1),
+            e.z0.reshape(n, 1),
+            e.current.reshape(n, 3),
+            e.cg_offset.reshape(n, 3),
+            e.gain.reshape(n, 4),
+            e.eta.reshape(n, 1),
+            alpha.reshape(n, 1),
+        ],
+        axis=1,
+    )
+    assert shared.shape == (NSHARED,) and per.shape == (n, NPER)
+    return np.ascontiguousarray(np.concatenate([shared, per.ravel()]), dtype=np.float64)
+
+
+def _as_c(a: np.ndarray, shape: tuple[int, ...], what: str) -> np.ndarray:
+    a = np.ascontiguousarray(a, dtype=np.float64)
+    if a.shape != shape and a.size == int(np.prod(shape)):
+        a = a.reshape(shape)
+    if a.shape != shape:
+        raise ValueError(f"{what} must have shape {shape}, got {a.shape}")
+    return a
+
+
+def fluid_qfrc(
+    qpos: np.ndarray, qvel: np.ndarray, thrust: np.ndarray, packed: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The fluid forces of n vehicles: (qfrc (n, 6), nu_dot (n, 6), tau_other (n, 6)).
+
+    qpos (n, 7) and qvel (n, 6) are free-joint states, thrust (n, 4) the acting thrust, packed from
+    :func:`pack`; same results as ``Simulator.forces()`` with the numpy reference (convenience wrapper: it
+    allocates; the simulator calls the C function on pre-allocated buffers).
+    """
+    lib = _library()
+    n = (packed.size - NSHARED) // NPER
+    if packed.size != NSHARED + n * NPER or n < 1:
+        raise ValueError(f"packed parameters have {packed.size} values, not {NSHARED} + n {NPER}")
+    qpos = _as_c(qpos, (n, 7), "qpos")
+    qvel = _as_c(qvel, (n, 6), "qvel")
+    thrust = _as_c(thrust, (n, 4), "thrust")
+    packed = np.ascontiguousarray(packed, dtype=np.float64)
+    qfrc, nudot, tau = np.empty((n, 6)), np.empty((n, 6)), np.empty((n, 6))
+
+    def p(a: np.ndarray) -> ctypes._Pointer[ctypes.c_double]:
+        return a.ctypes.data_as(_dptr)
+
+    rc = lib.afk_fluid_qfrc(n, p(qpos), p(qvel), p(thrust), p(packed), packed.size, p(qfrc), p(nudot), p(tau))
+    if rc != 0:
+        raise RuntimeError(f"afk_fluid_qfrc returned {rc}")
+    return qfrc, nudot, tau
+
+
+def check(qpos: np.ndarray, qvel: np.ndarray, limit: float) -> int:
+    """-1 if the state is finite and every |qvel| < limit, else the first bad vehicle (as Simulator._check)."""
+    lib = _library()
+    qpos = np.ascontiguousarray(qpos, dtype=np.float64)
+    qvel = np.ascontiguousarray(qvel, dtype=np.float64)
+    return int(lib.afk_check(qvel.size // 6, qpos.ctypes.data, qvel.ctypes.data, limit))
+
+
+class Runner:
+    """Pre-bound kernel calls for one MjModel/MjData pair (pointers computed once; MjData arrays do not move).
+
+    ``command``, ``thrust`` and ``nudot`` are this object's own (n, 4), (n, 4), (n, 6) buffers; ``params`` is
+    replaced with :meth:`set_params`.
+    """
+
+    def __init__(self, model: mujoco.MjModel, data: mujoco.MjData, n: int, limit: float) -> None:
+        self._lib = _library()
+        self.model, self.data, self.n = model, data, n
+        self.command = np.zeros((n, 4))
+        self.thrust = np.zeros((n, 4))
+        self.nudot = np.zeros((n, 6))
+        self.params = np.zeros(NSHARED + n * NPER)
+        self._keep = (data.qpos, data.qvel, data.qfrc_applied)  # the arrays whose memory the C side reads
+        c = _Ctx()
+        c.n = n
+        c.limit = limit
+        c.m = model._address
+        c.d = data._address
+        c.qpos = data.qpos.ctypes.data
+        c.qvel = data.qvel.ctypes.data
+        c.qfrc_applied = data.qfrc_applied.ctypes.data
+        c.command = self.command.ctypes.data
+        c.thrust = self.thrust.ctypes.data
+        c.nudot = self.nudot.ctypes.data
+        self.native = native_step_available() and native_step_safe(model)
+        if self.native:
+            assert _guards is not None and _guard_values is not None
+            c.guards = ctypes.addressof(_guards)
+            c.guard_values = ctypes.addressof(_guard_values)
+            c.nguards = len(_guards)
+            c.step = _mj_step_addr
+        self._ctx = self.ctx = c
+        self._ctx_addr = self.ctx_addr = ctypes.addressof(c)
+        self._run = self.run_raw = self._lib.afk_run  # afk_run(ctx_addr, nsteps, stepping)
+        self._check = self._lib.afk_check
+        self._state = self._lib.afk_state
+        self.set_params(self.params, THRUST_GIVEN)
+
+    def set_params(self, packed: np.ndarray, thrust_mode: int) -> None:
+        packed = np.ascontiguousarray(packed, dtype=np.float64)
+        if packed.size != NSHARED + self.n * NPER:
+            raise ValueError(f"packed parameters for {(packed.size - NSHARED) / NPER} vehicles, not {self.n}")
+        self.params = packed
+        self._ctx.params = packed.ctypes.data
+        self._ctx.nparams = packed.size
+        self._ctx.thrust_mode = thrust_mode
+        self.thrust_mode = thrust_mode
+
+    def forces_to_qfrc_applied(self) -> None:
+        """Update the thrust (per thrust mode) and write the fluid forces into qfrc_applied, nudot."""
+        rc = self._run(self._ctx_addr, 0, 0)
+        if rc < 0:
+            raise RuntimeError(f"afk_run returned {rc}")
+
+    def run(self, nsteps: int) -> tuple[int, int]:
+        """Step nsteps in C (``native`` must be True): returns (steps taken, bad vehicle or -1), or (-2, -1)
+        without stepping if a global MuJoCo callback is set."""
+        rc = self._run(self._ctx_addr, nsteps, 1)
+        if rc == -1:
+            raise RuntimeError("afk_run: parameter size mismatch or no mj_step")
+        return rc, self._ctx.bad
+
+    def check(self) -> int:
+        c = self._ctx
+        return int(self._check(self.n, c.qpos, c.qvel, c.limit))
+
+    def state(self) -> tuple[np.ndarray, np.ndarray]:
+        """(eta, nu), each (n, 6), SNAME: as :func:`frames.mujoco_to_sname` of the current state, in C."""
+        eta, nu = np.empty((self.n, 6)), np.empty((self.n, 6))
+        c = self._ctx
+        self._state(self.n, c.qpos, c.qvel, eta.ctypes.data, nu.ctypes.data)
+        return eta, nu
+
+    def forces(self, thrust: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(tau_other, nu_dot, qfrc) at the current state and the given acting thrust (allocates)."""
+        qfrc, nudot, tau = fluid_qfrc(self.data.qpos, self.data.qvel, thrust, self.params)
+        return tau, nudot, qfrc
