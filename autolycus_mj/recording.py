@@ -236,7 +236,10 @@ def _read_parquet_columns(path: Path) -> dict[str, np.ndarray]:
     import pyarrow.parquet as pq
 
     table = pq.read_table(path)
-    return {name: np.asarray(table.column(name).to_numpy(zero_copy_only=False), dtype=float) for name in table.column_names}
+    return {
+        name: np.asarray(table.column(name).to_numpy(zero_copy_only=False), dtype=float)
+        for name in table.column_names
+    }
 
 
 READERS: dict[str, Callable[[Path], dict[str, np.ndarray]]] = {
@@ -311,9 +314,9 @@ def read_recording(path: str | Path, *, min_samples: int = 2) -> Recording:
         if k in channels:
             a = channels[k]
             lim = 2 * math.pi + 0.5 if k != "psi" else 1e9
-            if np.nanmax(np.abs(a), initial=0.0) > lim or (
-                k != "psi" and np.nanmax(np.abs(a), initial=0.0) > 3.5 and np.nanmax(np.abs(np.diff(a)), initial=0) > 1.0
-            ):
+            peak = np.nanmax(np.abs(a), initial=0.0)
+            jumps = np.nanmax(np.abs(np.diff(a)), initial=0.0)
+            if peak > lim or (k != "psi" and peak > 3.5 and jumps > 1.0):
                 i = int(np.nanargmax(np.abs(a)))
                 raise RecordingError(
                     f"{path}: column {k!r}, row {i + 2}: {a[i]} looks like degrees; angles must be in radians"

@@ -13,6 +13,7 @@ Each physics step (``mj_step``, semi-implicit Euler):
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 
 import mujoco
@@ -159,6 +160,93 @@ class Simulator:
             self._packed_dt = self.dt
             self._runner.set_params(kernel.pack(self.params, self._packed_dt), mode)
 
+    def set_vehicle_parameters(
+        self,
+        idx: Sequence[int] | np.ndarray,
+        *,
+        coefficients: Sequence[Coefficients] | None = None,
+        effects: Sequence[Effects] | None = None,
+        ballast: Sequence[float] | np.ndarray | None = None,
+    ) -> None:
+        """Change the parameters of some vehicles only (one entry per index), e.g. at a per-vehicle reset.
+
+        Only those vehicles' rows of the parameter arrays (and of the kernel's packed vector) are rebuilt,
+        so the cost does not grow with the number of vehicles. The result equals :meth:`set_parameters` with
+        the full per-vehicle lists (a test checks it).
+        """
+        idx = np.asarray(idx, dtype=int).reshape(-1)
+        if idx.size == 0:
+            return
+        if np.any((idx < 0) | (idx >= self.n)):
+            raise IndexError(f"vehicle indices {idx.tolist()} out of range for {self.n} vehicles")
+        k = idx.size
+        cur_c = self._coefficients
+        c_list = [cur_c] * self.n if isinstance(cur_c, Coefficients) else list(cur_c)
+        e_cur = self._effects
+        e_list = [e_cur] * self.n if isinstance(e_cur, Effects) else list(e_cur)
+        for name, seq in (("coefficients", coefficients), ("effects", effects), ("ballast", ballast)):
+            if seq is not None and len(seq) != k:
+                raise ValueError(f"{name}: got {len(seq)} entries for {k} vehicle indices")
+        for j, i in enumerate(idx):
+            if coefficients is not None:
+                c_list[i] = coefficients[j]
+            if effects is not None:
+                e_list[i] = effects[j]
+        if ballast is not None:
+            self._ballast[idx] = _per_vehicle(np.asarray(ballast, dtype=float), k, "ballast")
+        sub_eff = EffectArrays.build([e_list[i] for i in idx], k)
+        p = self.params
+        sub = HydroParams.build(
+            self.rigid,
+            [c_list[i] for i in idx],
+            g=self.vehicle.g,
+            ballast=self._ballast[idx],
+            r_b=p.r_b,
+            thrust_matrix=p.thrust_matrix,
+            effects=sub_eff,
+        )
+        old_delay = p.effects.delay.copy()
+        for name in ("m_a", "m_total_inv", "k_added", "quad", "cross", "linear", "buoyancy"):
+            getattr(p, name)[idx] = getattr(sub, name)
+        for f in dataclasses.fields(EffectArrays):
+            getattr(p.effects, f.name)[idx] = getattr(sub_eff, f.name)
+        self._coefficients = c_list
+        self._effects = e_list
+        if not np.array_equal(old_delay, p.effects.delay):
+            thrust = self.thruster_state.thrust.copy()
+            self.thruster_state = ThrusterState.initial(p.effects, self.n, self.dt)
+            self.thruster_state.thrust[:] = thrust
+        if self._runner is not None:
+            eff = p.effects
+            mode = kernel.THRUST_GIVEN if np.any(eff.delay > 0) else (
+                kernel.THRUST_LAG if np.any(eff.tau > 0) else kernel.THRUST_MAP
+            )
+            packed = self._runner.params.copy()
+            rows = kernel.pack(sub, self._packed_dt)[kernel.NSHARED :].reshape(k, kernel.NPER)
+            per = packed[kernel.NSHARED :].reshape(self.n, kernel.NPER)
+            per[idx] = rows
+            self._runner.set_params(packed, mode)
+
+    def reset_vehicles(self, idx: Sequence[int] | np.ndarray, eta: np.ndarray, nu: np.ndarray) -> None:
+        """Set the state of some vehicles (SNAME, (k, 6) each) and zero their thrusters; others untouched."""
+        idx = np.asarray(idx, dtype=int).reshape(-1)
+        if idx.size == 0:
+            return
+        eta = np.broadcast_to(np.asarray(eta, dtype=float), (idx.size, 6))
+        nu = np.broadcast_to(np.asarray(nu, dtype=float), (idx.size, 6))
+        if not (np.all(np.isfinite(eta)) and np.all(np.isfinite(nu))):
+            raise ValueError("initial state must be finite")
+        qpos, qvel = frames.sname_to_mujoco(eta, nu)
+        self.data.qpos.reshape(self.n, 7)[idx] = qpos
+        self.data.qvel.reshape(self.n, 6)[idx] = qvel
+        ts = self.thruster_state
+        ts.thrust[idx] = 0.0
+        if ts.buffer.size:
+            ts.buffer[idx] = 0.0
+        self.thrust[idx] = 0.0
+        self.command[idx] = 0.0
+        self.nu_dot[idx] = 0.0
+
     @property
     def effects(self) -> Effects | Sequence[Effects]:
         return self._effects
@@ -197,6 +285,9 @@ class Simulator:
 
     def state(self) -> tuple[np.ndarray, np.ndarray]:
         """(eta, nu), each (n, 6): earth-fixed position/Euler angles and body velocities, SNAME."""
+        runner = self._runner
+        if runner is not None and runner.data is self.data:
+            return runner.state()  # the same conversion in C (tested equal to frames.mujoco_to_sname)
         eta, nu, _ = frames.mujoco_to_sname(self.data.qpos.reshape(self.n, 7), self.data.qvel.reshape(self.n, 6))
         return eta, nu
 

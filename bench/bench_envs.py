@@ -21,10 +21,10 @@ import platform
 import time
 from collections.abc import Callable
 
-import autolycus_mj.envs  # noqa: F401  (registers the tasks)
 import gymnasium as gym
 import numpy as np
 
+import autolycus_mj.envs  # noqa: F401  (registers the tasks)
 from autolycus_mj import kernel
 
 ENV_ID = "Autolycus-Depth-v0"

@@ -101,26 +101,8 @@ def sample_coefficients(
 
 
 def set_vehicle_states(sim: Simulator, idx: np.ndarray, eta: np.ndarray, nu: np.ndarray) -> None:
-    """Set the state of some vehicles of ``sim`` (SNAME ``eta``, ``nu``: (k, 6)) and zero their thrusters.
-
-    Uses only the simulator's public state: the free-joint ``qpos``/``qvel`` rows, the thruster state rows
-    and the acting thrust. The other vehicles are untouched.
-    """
-    idx = np.asarray(idx, dtype=int)
-    if idx.size == 0:
-        return
-    qpos, qvel = frames.sname_to_mujoco(np.asarray(eta, float), np.asarray(nu, float))
-    q = sim.data.qpos.reshape(sim.n, 7)
-    v = sim.data.qvel.reshape(sim.n, 6)
-    q[idx] = qpos
-    v[idx] = qvel
-    ts = sim.thruster_state
-    ts.thrust[idx] = 0.0
-    if ts.buffer.size:
-        ts.buffer[idx] = 0.0
-    sim.thrust[idx] = 0.0
-    sim.nu_dot[idx] = 0.0
-    mujoco.mj_forward(sim.model, sim.data)
+    """Set the state of some vehicles of ``sim`` (SNAME ``eta``, ``nu``: (k, 6)) and zero their thrusters."""
+    sim.reset_vehicles(idx, eta, nu)
 
 
 def _depth_rate(eta: np.ndarray, nu: np.ndarray) -> np.ndarray:
@@ -312,8 +294,12 @@ class TaskCore:
             etas.append(eta0)
             nus.append(nu0)
         if changed:
-            self.sim.set_parameters(coefficients=list(self.coefficients), effects=list(self.effects),
-                                    ballast=self.ballast)
+            self.sim.set_vehicle_parameters(
+                idx,
+                coefficients=[self.coefficients[i] for i in idx],
+                effects=[self.effects[i] for i in idx],
+                ballast=self.ballast[idx],
+            )
         set_vehicle_states(self.sim, idx, np.array(etas), np.array(nus))
         self.prev_action[idx] = 0.0
         self.command[idx] = 0.0

@@ -5,9 +5,10 @@ from __future__ import annotations
 import json
 import math
 
-import autolycus_mj.envs  # noqa: F401  (registers the tasks)
 import numpy as np
 import pytest
+
+import autolycus_mj.envs  # noqa: F401  (registers the tasks)
 from autolycus_mj.envs.base import obs_index
 from autolycus_mj.envs.controllers import (
     POLICIES,

@@ -212,3 +212,41 @@ def test_batched_vehicles_are_independent_and_equal_to_single() -> None:
         e, v = single.state()
         np.testing.assert_allclose(e[0], eta_b[i], atol=1e-10)
         np.testing.assert_allclose(v[0], nu_b[i], atol=1e-10)
+
+
+@pytest.mark.parametrize("backend", ["numpy", "c"])
+def test_set_vehicle_parameters_equals_full_rebuild(backend: str) -> None:
+    from autolycus_mj import kernel, load_vehicle
+    from autolycus_mj.vehicle import Coefficients
+
+    if backend == "c" and not kernel.available():
+        pytest.skip(f"C kernel unavailable: {kernel.unavailable_reason}")
+    veh = load_vehicle()
+    strip, final = veh.coefficients("strip"), veh.coefficients("final")
+    coeffs = [Coefficients.interpolate(strip, final, s) for s in (0.2, 0.5, 0.9, 1.0)]
+    effs = [Effects.from_dict({"thrust_gain": {"gain_port": g}, "current": {"vx": 0.02 * g}}) for g in (0.8, 0.9, 1.0, 1.1)]
+    eta, nu = random_eta_nu(4)
+    eta[:, 2] = 3.0
+    a = Simulator(n=4, backend=backend)
+    a.set_vehicle_parameters([1, 3], coefficients=[coeffs[1], coeffs[3]], effects=[effs[1], effs[3]], ballast=[0.1, -0.2])
+    full_c = [final, coeffs[1], final, coeffs[3]]
+    full_e = [Effects(), effs[1], Effects(), effs[3]]
+    b = Simulator(n=4, backend=backend, coefficients=full_c, effects=full_e, ballast=[0.0, 0.1, 0.0, -0.2])
+    for sim in (a, b):
+        sim.reset(eta, nu)
+        sim.set_command([1.0, 0.5, 0.2, -0.3])
+        sim.step(200)
+    np.testing.assert_allclose(a.state()[1], b.state()[1], atol=1e-12)
+    np.testing.assert_allclose(a.state()[0], b.state()[0], atol=1e-12)
+
+
+def test_reset_vehicles_leaves_the_others_alone() -> None:
+    sim = Simulator(n=3)
+    sim.set_command([1.0, 1.0, 0.5, 0.5])
+    sim.step(100)
+    before_eta, before_nu = sim.state()
+    sim.reset_vehicles([1], np.array([[0, 0, 5.0, 0, 0, 1.0]]), np.zeros((1, 6)))
+    eta, nu = sim.state()
+    np.testing.assert_array_equal(eta[[0, 2]], before_eta[[0, 2]])
+    np.testing.assert_allclose(eta[1], [0, 0, 5.0, 0, 0, 1.0], atol=1e-12)
+    assert np.all(nu[1] == 0) and np.all(sim.command[1] == 0) and np.all(sim.thrust[1] == 0)

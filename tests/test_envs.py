@@ -8,17 +8,17 @@ import sys
 import warnings
 from pathlib import Path
 
-import autolycus_mj.envs as envs_pkg
 import gymnasium as gym
 import numpy as np
 import pytest
+from gymnasium.utils.env_checker import check_env
+from gymnasium.vector import AutoresetMode
+
+import autolycus_mj.envs as envs_pkg
 from autolycus_mj.envs.base import obs_index
 from autolycus_mj.envs.depth import DepthEnv
 from autolycus_mj.envs.heading import HeadingEnv
 from autolycus_mj.envs.vector import DepthVectorEnv, HeadingVectorEnv
-from gymnasium.utils.env_checker import check_env
-from gymnasium.vector import AutoresetMode
-
 from autolycus_mj.simulator import SimulationDiverged
 
 IDS = ("Autolycus-Depth-v0", "Autolycus-Heading-v0")
@@ -163,7 +163,6 @@ def test_start_states_and_parameters_differ_across_seeds():
 
 def test_randomized_coefficients_stay_physical():
     from autolycus_mj.envs.base import sample_coefficients
-
     from autolycus_mj.vehicle import NEGATIVE_COEFFICIENTS, load_vehicle
 
     v = load_vehicle()
@@ -434,8 +433,9 @@ def test_vector_reset_mask_and_disabled_mode():
 # ------------------------------------------------------------------ SB3 adapter
 def test_sb3_adapter_api():
     pytest.importorskip("stable_baselines3")
-    from autolycus_mj.envs.vector import SB3VecEnv, make_sb3_vec_env
     from stable_baselines3.common.vec_env import VecCheckNan, VecEnv
+
+    from autolycus_mj.envs.vector import SB3VecEnv, make_sb3_vec_env
 
     venv = SB3VecEnv(gym.make_vec("Autolycus-Depth-v0", num_envs=3, max_episode_steps=5))
     assert isinstance(venv, VecEnv) and venv.num_envs == 3
@@ -481,8 +481,9 @@ def test_importing_envs_does_not_import_torch_or_sb3():
 def test_ppo_runs_on_the_batched_env():  # about 3 s on 2 cores, so not marked slow
     pytest.importorskip("stable_baselines3")
     import torch
-    from autolycus_mj.envs.vector import SB3VecEnv
     from stable_baselines3 import PPO
+
+    from autolycus_mj.envs.vector import SB3VecEnv
 
     torch.set_num_threads(1)
     venv = SB3VecEnv(gym.make_vec("Autolycus-Depth-v0", num_envs=2))
