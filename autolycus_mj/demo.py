@@ -30,6 +30,42 @@ def _stage(title: str, fn: Callable[[], None], failures: list[str]) -> None:
     print(f"--- {title}: {time.perf_counter() - t0:.1f} s", flush=True)
 
 
+def controller_stage(out: Path, *, episodes: int, env_id: str = "Autolycus-Depth-v0") -> dict[str, object]:
+    """Shipped PPO vs the tuned PID (and the thesis's DEPTHCONTROL) on held-out randomised episodes.
+
+    Prints the metrics table and writes ``metrics.json`` and one Rerun recording per controller of the same
+    held-out episode (``ppo.rrd``, ``pid.rrd``).
+    """
+    from .envs.cli import episode_recording, format_table
+    from .envs.controllers import get_policy
+    from .envs.metrics import evaluate_policy, summarize
+    from .recording import atomic_write_text
+    from .training.policies import load_policy
+    from .visualization import log_recording
+
+    out.mkdir(parents=True, exist_ok=True)
+    seed = 2_000_000  # held out: training uses seeds below 1e6
+    policies = {
+        "ppo": load_policy("ppo", env_id),
+        "pid": get_policy("pid", env_id),
+        "thesis": get_policy("thesis", env_id),
+    }
+    env_kwargs = {"randomize": True}
+    summaries: dict[str, dict[str, object]] = {}
+    for name, policy in policies.items():
+        eps = evaluate_policy(env_id, policy, episodes=episodes, seed=seed, env_kwargs=env_kwargs, record=1)
+        summaries[name] = summarize(eps)
+        if name in ("ppo", "pid"):
+            rrd = log_recording(episode_recording(eps[0], env_id, name), out / f"{name}.rrd")
+            print(f"Rerun recording of {name} on held-out episode seed {seed}: {rrd}")
+    unit = str(next(iter(summaries.values()))["error_unit"])
+    print(f"{env_id}, {episodes} held-out randomised episodes (seeds {seed}..{seed + episodes - 1}):")
+    print(format_table(summaries, unit))
+    atomic_write_text(out / "metrics.json", json.dumps(summaries, indent=2, default=str))
+    print(f"view: rerun {out / 'ppo.rrd'}")
+    return summaries
+
+
 def run_demo(out: Path, *, quick: bool = False) -> int:
     out.mkdir(parents=True, exist_ok=True)
     failures: list[str] = []
@@ -42,10 +78,7 @@ def run_demo(out: Path, *, quick: bool = False) -> int:
         print(f"recordings and plots: {out / 'maneuvers'}")
 
     def controller() -> None:
-        from .training.policies import demo_rollout
-
-        summary = demo_rollout(out / "controller", episodes=5 if quick else 20)
-        print(json.dumps(summary, indent=2))
+        controller_stage(out / "controller", episodes=8 if quick else 32)
 
     def diagnosis() -> None:
         from .identification import demo_diagnosis

@@ -68,7 +68,8 @@ class ThrustSchedule:
         return cls(t, rec.thrust)
 
     def __call__(self, t: float) -> np.ndarray:
-        i = int(np.searchsorted(self.times, t + 1e-12, side="right")) - 1
+        # 1e-9 s tolerance: simulation time accumulates round-off (0.01 s steps sum to 29.999999999 s)
+        i = int(np.searchsorted(self.times, t + 1e-9, side="right")) - 1
         return self.thrust[max(i, 0)]
 
     def as_controller(self) -> Controller:
@@ -110,11 +111,11 @@ def run(
     for k in range(n_steps + 1):
         if k % steps_per_ctrl == 0:
             eta, nu = sim.state()
-            cmd = np.asarray(ctrl(sim.t, eta[0], nu[0]), dtype=float).reshape(4)
+            cmd = np.asarray(ctrl(k * dt, eta[0], nu[0]), dtype=float).reshape(4)
             sim.set_command(cmd)
         if k % steps_per_rec == 0:
             eta, nu = sim.state()
-            ts.append(sim.t)
+            ts.append(k * dt)
             etas.append(eta[0])
             nus.append(nu[0])
             cmds.append(cmd.copy())

@@ -250,3 +250,10 @@ def test_reset_vehicles_leaves_the_others_alone() -> None:
     np.testing.assert_array_equal(eta[[0, 2]], before_eta[[0, 2]])
     np.testing.assert_allclose(eta[1], [0, 0, 5.0, 0, 0, 1.0], atol=1e-12)
     assert np.all(nu[1] == 0) and np.all(sim.command[1] == 0) and np.all(sim.thrust[1] == 0)
+
+
+@pytest.mark.parametrize("dt", [0.005, 0.01, 0.02])
+def test_schedule_switches_on_time_whatever_the_step(dt: float) -> None:
+    rec = run(Simulator(dt=dt), ThrustSchedule.parse("0: 0 0 0 0; 30: 1 1 0 0"), 31.0, control_dt=0.1, record_dt=0.1)
+    i = int(np.argmax(rec["T_port"] > 0))
+    assert rec.t[i] == pytest.approx(30.0)
