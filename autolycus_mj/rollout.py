@@ -111,11 +111,11 @@ def run(
     for k in range(n_steps + 1):
         if k % steps_per_ctrl == 0:
             eta, nu = sim.state()
-            cmd = np.asarray(ctrl(k * dt, eta[0], nu[0]), dtype=float).reshape(4)
+            cmd = np.asarray(ctrl(round(k * dt, 9), eta[0], nu[0]), dtype=float).reshape(4)
             sim.set_command(cmd)
         if k % steps_per_rec == 0:
             eta, nu = sim.state()
-            ts.append(k * dt)
+            ts.append(round(k * dt, 9))  # exact decimal sample times
             etas.append(eta[0])
             nus.append(nu[0])
             cmds.append(cmd.copy())

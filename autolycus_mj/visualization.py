@@ -77,6 +77,13 @@ __all__ = [
 
 APP_ID = "autolycus-mj"
 TIMELINE = "sim_time"
+
+
+def _ns(t: Any) -> Any:
+    """Seconds -> timedelta64[ns], rounded (Rerun truncates float seconds: 4.1 s would become 4.099999999 s)."""
+    import numpy as np
+
+    return np.rint(np.asarray(t, dtype=float) * 1e9).astype("timedelta64[ns]")
 THRUSTER_NAMES: tuple[str, ...] = ("port", "stbd", "fore", "aft")  # the order of Recording.thrust columns
 THRUST_ARROW_M_PER_N = 0.2  # thrust arrow length per newton (full thrust 1.75 N -> 0.35 m)
 
@@ -408,7 +415,7 @@ def _send_scalars(stream: rr.RecordingStream, path: str, t: np.ndarray, values: 
         style["widths"] = [width]
     stream.log(path, rr.SeriesLines(**style), static=True)
     if ok.any():
-        stream.send_columns(path, indexes=[rr.TimeColumn(TIMELINE, duration=t[ok])],
+        stream.send_columns(path, indexes=[rr.TimeColumn(TIMELINE, duration=_ns(t[ok]))],
                             columns=rr.Scalars.columns(scalars=values[ok]))
     return int(ok.sum())
 
@@ -433,7 +440,7 @@ def send_recording(
     if n < 1:
         raise ValueError(f"{rec.name}: recording has no samples")
     t = np.array(rec.t, dtype=float)
-    tcol = rr.TimeColumn(TIMELINE, duration=t)
+    tcol = rr.TimeColumn(TIMELINE, duration=_ns(t))
     tgt = _targets(rec, targets)
     notes: list[str] = []
 
@@ -452,7 +459,7 @@ def send_recording(
     pos = np.column_stack([pose["x"], pose["y"], pose["z"]])
     if present and ok.any():
         quat = _quat_from_euler(pose["phi"], pose["theta"], pose["psi"])
-        stream.send_columns(PATHS["vehicle"], indexes=[rr.TimeColumn(TIMELINE, duration=t[ok])],
+        stream.send_columns(PATHS["vehicle"], indexes=[rr.TimeColumn(TIMELINE, duration=_ns(t[ok]))],
                             columns=rr.Transform3D.columns(translation=pos[ok], quaternion=quat[ok]))
         stream.log(PATHS["path"], rr.LineStrips3D([pos[ok]], radii=[0.01], colors=[(250, 250, 250)]), static=True)
     if absent:
@@ -475,7 +482,7 @@ def send_recording(
             fill_mode=rr.components.FillMode.Solid), static=True)
         if dok.any():
             centres = np.column_stack([np.full(n, centre_xy[0]), np.full(n, centre_xy[1]), d])[dok]
-            stream.send_columns(PATHS["depth_target"], indexes=[rr.TimeColumn(TIMELINE, duration=t[dok])],
+            stream.send_columns(PATHS["depth_target"], indexes=[rr.TimeColumn(TIMELINE, duration=_ns(t[dok]))],
                                 columns=rr.Boxes3D.columns(centers=centres))
     if "heading_cmd" in tgt:
         h = tgt["heading_cmd"]
@@ -484,7 +491,7 @@ def send_recording(
             vec = 0.8 * np.column_stack([np.cos(h), np.sin(h), np.zeros(n)])
             stream.log(PATHS["heading_target"], rr.Arrows3D.from_fields(colors=[_HEADING_TARGET_RGBA],
                                                                          radii=[0.01]), static=True)
-            stream.send_columns(PATHS["heading_target"], indexes=[rr.TimeColumn(TIMELINE, duration=t[hok])],
+            stream.send_columns(PATHS["heading_target"], indexes=[rr.TimeColumn(TIMELINE, duration=_ns(t[hok]))],
                                 columns=rr.Arrows3D.columns(origins=pos[hok], vectors=vec[hok]))
 
     # thrust arrows on the vehicle (body frame)
