@@ -103,8 +103,8 @@ def matrix_to_quat(r: np.ndarray) -> np.ndarray:
         else:
             s = np.sqrt(1.0 + m[2, 2] - m[0, 0] - m[1, 1]) * 2
             q = [(m[1, 0] - m[0, 1]) / s, (m[0, 2] + m[2, 0]) / s, (m[1, 2] + m[2, 1]) / s, 0.25 * s]
-        q = np.asarray(q)
-        out[i] = q if q[0] >= 0 else -q
+        qa = np.asarray(q)
+        out[i] = qa if qa[0] >= 0 else -qa
     return (out / np.linalg.norm(out, axis=-1, keepdims=True)).reshape(r.shape[:-2] + (4,))
 
 

@@ -97,6 +97,9 @@ class Simulator:
         self.rigid = rigid_body(self.model, bodies[0])
         # the compiled kernel, bound once to this MjData (None: numpy backend)
         self._runner = kernel.Runner(self.model, self.data, n, _RUNAWAY_SPEED) if self.backend == "c" else None
+        self._coefficients: Coefficients | Sequence[Coefficients] = self.vehicle.coefficients("final")
+        self._effects: Effects | Sequence[Effects] = Effects()
+        self._ballast: np.ndarray = _per_vehicle(self.vehicle.ballast, n, "ballast")
         self._native_ready = False  # C stepping starts after one mj_step through the bindings has succeeded
         self._chunk = max(1, 100_000 // n)  # physics steps per C call (keeps Ctrl-C responsive)
         self._opt = self.model.opt
