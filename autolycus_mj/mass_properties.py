@@ -45,7 +45,6 @@ import argparse
 import csv
 import math
 import os
-import tempfile
 import tomllib
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -53,6 +52,8 @@ from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
+
+from .atomic import atomic_output
 
 __all__ = [
     "BEGIN_MARKER",
@@ -427,15 +428,8 @@ def regenerate(xml_path: str | os.PathLike[str], vehicle_toml: str | os.PathLike
     same = new == text
     if check or same:
         return same
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(new.encode("utf-8"))
-        os.chmod(tmp, path.stat().st_mode & 0o777)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    with atomic_output(path, mode=path.stat().st_mode & 0o777) as tmp:
+        tmp.write_bytes(new.encode("utf-8"))
     return same
 
 

@@ -12,13 +12,12 @@ matplotlib is imported inside the functions (the package imports cheaply), throu
 from __future__ import annotations
 
 import math
-import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from .atomic import atomic_output
 from .recording import THRUST_COLUMNS, Recording
 
 __all__ = ["plot_body_velocities", "plot_earth", "plot_thrust", "plot_track", "save_figure", "save_maneuver_plots"]
@@ -36,18 +35,10 @@ def _figure(rows: int, cols: int, title: str, size: tuple[float, float] = (10.0,
 
 
 def save_figure(fig: Any, path: str | Path, *, dpi: int = 110) -> Path:
-    """Save a matplotlib figure atomically (temporary file in the same folder, then os.replace)."""
+    """Save a matplotlib figure atomically (:func:`autolycus_mj.atomic.atomic_output`)."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=path.suffix)
-    os.close(fd)
-    try:
-        fig.savefig(tmp, dpi=dpi)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    with atomic_output(path) as tmp:
+        fig.savefig(tmp, dpi=dpi, format=path.suffix.lstrip(".") or "png")
     return path
 
 

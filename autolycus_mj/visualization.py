@@ -247,8 +247,9 @@ def _write(
         return rr.RecordingStream(app_id, recording_id=rid)
 
     if out is not None:  # the file first: it is the result that must not depend on a viewer
-        tmp = _temp_beside(out)
-        try:
+        from .atomic import atomic_output
+
+        with atomic_output(out) as tmp:
             stream = new_stream()
             stream.set_sinks(rr.FileSink(str(tmp)))
             stream.send_recording_name(name)
@@ -256,11 +257,6 @@ def _write(
             send(stream)
             stream.flush()
             stream.disconnect()
-            os.replace(tmp, out)
-        except BaseException:
-            if tmp.exists():
-                tmp.unlink()
-            raise
     if spawn or serve:
         live = new_stream()
         sinks: list[Any] = []
