@@ -67,6 +67,8 @@ def controller_stage(out: Path, *, episodes: int, env_id: str = "Autolycus-Depth
 
 
 def run_demo(out: Path, *, quick: bool = False) -> int:
+    from .atomic import atomic_write_text
+
     out.mkdir(parents=True, exist_ok=True)
     failures: list[str] = []
 
@@ -84,7 +86,8 @@ def run_demo(out: Path, *, quick: bool = False) -> int:
         from .identification import demo_diagnosis
 
         summary = demo_diagnosis(out / "diagnosis", quick=quick)
-        print(json.dumps(summary, indent=2))
+        atomic_write_text(out / "diagnosis" / "summary.json", json.dumps(summary, indent=2, default=str))
+        print(f"summary: {out / 'diagnosis' / 'summary.json'}")
 
     _stage("1. thesis maneuvers and validation", maneuvers, failures)
     _stage("2. learned depth controller vs PID (Rerun recording)", controller, failures)
