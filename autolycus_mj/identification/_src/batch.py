@@ -1,0 +1,383 @@
+"""Batched simulation of recordings: many (recording, parameter set) jobs in one :class:`Simulator`.
+
+Every simulation the identification code needs (a residual, each column of a finite-difference Jacobian,
+every candidate effect, every start of a multi-start fit) is a :class:`Job`. The :class:`Evaluator` runs a
+list of jobs as N vehicles of one batched simulator (in chunks of at most ``CHUNK`` vehicles: MuJoCo's
+compile time grows quickly with N, so simulators are cached per size), each vehicle following its own
+recording's thrust commands (zero-order hold between samples), and returns each vehicle's full state at its
+recording's sample times.
+
+Multiple shooting: at anchor samples (every ``segment`` seconds) the measured components of each vehicle's
+state are reset to the (locally smoothed) measurement, the unmeasured ones run on from the previous segment's
+end. A long or closed-loop recording then cannot drift far from the data, while every segment is still a
+simulation (not a one-step prediction).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import re
+import tempfile
+import xml.etree.ElementTree as ET
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from ... import frames
+from ...effects import Effects
+from ...model import default_model_path
+from ...recording import Recording, RecordingError, atomic_write_text
+from ...simulator import SimulationDiverged, Simulator
+from ...vehicle import Coefficients, Vehicle, load_vehicle
+from .common import STATE, STATE_INDEX, estimate_noise, local_fit, local_slope
+
+CHUNK = 256
+_CACHE: dict[tuple[int, float, int], Simulator] = {}
+_CACHE_MAX = 48
+_LEAN: dict[str, str] = {}
+
+
+def lean_model_path(path: str | Path | None = None) -> str:
+    """The vehicle MJCF without what only rendering needs (geoms, which are all visual with no mass and no
+    contacts, sites, sensors, cameras, lights, assets). The physics is identical (same bodies, inertials and
+    options) but a model of N vehicles compiles ~100x faster and steps ~20 % faster."""
+    src = Path(path) if path is not None else default_model_path()
+    key = str(src)
+    if key in _LEAN and Path(_LEAN[key]).is_file():
+        return _LEAN[key]
+    text = src.read_text(encoding="utf-8")
+    root = ET.fromstring(re.sub(r"<!--.*?-->", "", text, flags=re.S))
+    for parent in list(root.iter()):
+        for ch in list(parent):
+            if ch.tag in ("geom", "camera", "light", "site", "asset", "visual", "statistic", "sensor"):
+                parent.remove(ch)
+    lean = ET.tostring(root, encoding="unicode")
+    digest = hashlib.sha1(lean.encode()).hexdigest()[:12]
+    out = Path(tempfile.gettempdir()) / f"autolycus_mj_lean_{digest}.xml"
+    if not out.is_file():
+        atomic_write_text(out, lean)
+    _LEAN[key] = str(out)
+    return str(out)
+ANCHOR_K = 3.0  # soft anchoring: full pull once the simulation is ~ANCHOR_K anchor-sigmas off
+
+# MuJoCo work the identification does not need (the vehicles never touch anything)
+_DISABLE = 0
+for _flag in ("mjDSBL_CONTACT", "mjDSBL_CONSTRAINT", "mjDSBL_WARMSTART", "mjDSBL_SENSOR", "mjDSBL_MIDPHASE",
+              "mjDSBL_ACTUATION", "mjDSBL_EQUALITY", "mjDSBL_LIMIT", "mjDSBL_FRICTIONLOSS"):
+    _DISABLE |= int(getattr(mujoco.mjtDisableBit, _flag, 0))
+
+SimulatorFactory = Callable[[int, float], Simulator]
+
+
+@dataclass
+class Prepared:
+    """A recording made ready for batched simulation and residuals."""
+
+    rec: Recording
+    name: str
+    t: np.ndarray  # (K,) s from the first sample
+    steps: np.ndarray  # (K,) physics step index of each sample
+    cmd: np.ndarray  # (K, 4) command held from sample k to k + 1
+    y: np.ndarray  # (K, 12) measured state in STATE order, NaN where not measured
+    channels: tuple[str, ...]  # measured channels (residuals)
+    sigma: dict[str, float]  # noise estimate per measured channel
+    ballast: float
+    eta0: np.ndarray  # (6,)
+    nu0: np.ndarray  # (6,)
+    init_known: bool  # initial state from the sidecar
+    unmeasured_nu0: tuple[str, ...]  # velocity components not measured at t0 (candidates for estimation)
+    anchors: dict[int, np.ndarray] = field(default_factory=dict)  # sample index -> (12,) with NaN
+    anchor_sigma: dict[str, float] = field(default_factory=dict)  # uncertainty of an anchor value
+
+    @property
+    def duration(self) -> float:
+        return float(self.t[-1])
+
+    def channel_index(self) -> list[int]:
+        return [STATE_INDEX[c] for c in self.channels]
+
+
+def prepare(
+    rec: Recording,
+    dt: float,
+    *,
+    segment: float | None = 20.0,
+    channels: Sequence[str] | None = None,
+    sigma: dict[str, float] | None = None,
+    t_end: float | None = None,
+) -> Prepared:
+    """Physics-step grid, measured state, noise estimates, initial state and anchors of one recording."""
+    t = rec.t - rec.t[0]
+    keep = np.ones(len(t), dtype=bool) if t_end is None else t <= t_end + 1e-9
+    t = t[keep]
+    if len(t) < 3:
+        raise RecordingError(f"{rec.name}: fewer than 3 samples to fit")
+    steps = np.rint(t / dt).astype(int)
+    if np.any(np.diff(steps) <= 0):
+        i = int(np.argmax(np.diff(steps) <= 0))
+        raise RecordingError(
+            f"{rec.name}: column 't', row {i + 3}: sample interval {t[i + 1] - t[i]:.4g} s is shorter than the "
+            f"physics step dt = {dt} s; resample the recording or use a smaller dt"
+        )
+    measured = [c for c in rec.measured if c in STATE]
+    if channels is not None:
+        missing = [c for c in channels if c not in measured]
+        if missing:
+            raise RecordingError(f"{rec.name}: channel(s) {missing} requested but not measured; measured: {measured}")
+        measured = [c for c in measured if c in channels]
+    if not measured:
+        raise RecordingError(f"{rec.name}: no measured state channel (need some of {list(STATE)})")
+    y = np.full((len(t), 12), np.nan)
+    for c in measured:
+        v = np.asarray(rec.channels[c], dtype=float)[keep].copy()
+        if c in ("phi", "theta", "psi"):
+            ok = np.isfinite(v)
+            v[ok] = np.unwrap(v[ok])
+        y[:, STATE_INDEX[c]] = v
+    sig = {c: float(sigma[c]) if sigma and c in sigma else estimate_noise(t, y[:, STATE_INDEX[c]], c) for c in measured}
+    rate = float(np.median(np.diff(t)))
+    hw = max(0.5, 2.5 * rate)
+
+    st = rec.meta.get("initial_state")
+    eta0 = np.array([0.0, 0.0, 1.0, 0.0, 0.0, 0.0])
+    nu0 = np.zeros(6)
+    init_known = isinstance(st, dict) and "eta" in st and "nu" in st
+    if init_known:
+        eta0 = np.asarray(st["eta"], dtype=float)
+        nu0 = np.asarray(st["nu"], dtype=float)
+    else:
+        if isinstance(st, dict) and "eta" in st:
+            eta0 = np.asarray(st["eta"], dtype=float)
+        if isinstance(st, dict) and "nu" in st:
+            nu0 = np.asarray(st["nu"], dtype=float)
+        for c in measured:
+            v0 = local_fit(t, y[:, STATE_INDEX[c]], 0.0, hw)
+            if math.isfinite(v0):
+                i = STATE_INDEX[c]
+                if i < 6:
+                    eta0[i] = v0
+                else:
+                    nu0[i - 6] = v0
+        # the rates of measured positions/angles give nothing here for body velocities in general; leave 0
+        _ = local_slope
+    unmeasured = tuple(k for k in ("u", "v", "w", "p", "q", "r") if k not in measured)
+    anchors: dict[int, np.ndarray] = {}
+    if segment is not None and segment > 0:
+        k_seg = [int(np.argmin(np.abs(t - ts))) for ts in np.arange(segment, t[-1] - 0.5 * segment + 1e-9, segment)]
+        for k in k_seg:
+            if k <= 0 or k >= len(t) - 1:
+                continue
+            a = np.full(12, np.nan)
+            for c in measured:
+                i = STATE_INDEX[c]
+                a[i] = local_fit(t, y[:, i], float(t[k]), hw)
+            anchors[k] = a
+    cmd = np.asarray(rec.thrust, dtype=float)[keep]
+    n_win = max(3, int(2 * hw / rate) + 1)
+    anchor_sigma = {c: sig[c] * 1.5 / math.sqrt(n_win) for c in measured}
+    return Prepared(
+        rec=rec, name=rec.name, t=t, steps=steps, cmd=cmd, y=y, channels=tuple(measured), sigma=sig,
+        ballast=rec.ballast, eta0=eta0, nu0=nu0, init_known=bool(init_known), unmeasured_nu0=unmeasured,
+        anchors=anchors, anchor_sigma=anchor_sigma,
+    )
+
+
+@dataclass
+class Job:
+    """One simulation: a prepared recording under one parameter set."""
+
+    rec: int
+    coefficients: Coefficients
+    effects: Effects
+    eta0: np.ndarray | None = None
+    nu0: np.ndarray | None = None
+    anchor: bool = True
+
+
+def _positive_definite(vehicle_mrb: np.ndarray, c: Coefficients) -> bool:
+    m = vehicle_mrb + c.added_mass_matrix()
+    return bool(np.linalg.eigvalsh(0.5 * (m + m.T)).min() > 0)
+
+
+class Evaluator:
+    """Runs lists of :class:`Job` in batched simulators; counts vehicle-steps for the speed report."""
+
+    def __init__(
+        self,
+        recordings: Sequence[Prepared],
+        *,
+        vehicle: Vehicle | None = None,
+        dt: float = 0.01,
+        factory: SimulatorFactory | None = None,
+        chunk: int = CHUNK,
+    ) -> None:
+        self.recs = list(recordings)
+        self.vehicle = vehicle if vehicle is not None else load_vehicle()
+        self.dt = float(dt)
+        self.factory = factory
+        self.chunk = int(chunk)
+        self._sims: dict[int, Simulator] = {}
+        self._m_rb: np.ndarray | None = None
+        self.vehicle_steps = 0
+        self.batches = 0
+
+    # ------------------------------------------------------------------ simulators
+    def _sim(self, n: int) -> tuple[Simulator, int]:
+        size = n
+        if self.factory is not None:
+            if size not in self._sims:
+                self._sims[size] = self.factory(size, self.dt)
+                self._sims[size].model.opt.disableflags |= _DISABLE
+            return self._sims[size], size
+        key = (size, self.dt, id(self.vehicle))
+        if key not in _CACHE:
+            if len(_CACHE) >= _CACHE_MAX:
+                _CACHE.pop(next(iter(_CACHE)))
+            sim = Simulator(self.vehicle, n=size, dt=self.dt, model_path=lean_model_path())
+            sim.model.opt.disableflags |= _DISABLE
+            _CACHE[key] = sim
+        return _CACHE[key], size
+
+    def m_rb(self) -> np.ndarray:
+        if self._m_rb is None:
+            self._m_rb = self._sim(1)[0].rigid.mass_matrix()
+        return self._m_rb
+
+    # ------------------------------------------------------------------ running
+    def run(self, jobs: Sequence[Job]) -> list[np.ndarray | None]:
+        """Full state (K_r, 12) at the recording's samples for each job; None where a job failed."""
+        out: list[np.ndarray | None] = [None] * len(jobs)
+        ok_idx = []
+        m_rb = self.m_rb()
+        for i, j in enumerate(jobs):
+            if _positive_definite(m_rb, j.coefficients):
+                ok_idx.append(i)
+        # keep thruster dead time in separate batches (it forces the slower per-step thrust model)
+        groups: dict[bool, list[int]] = {}
+        for i in ok_idx:
+            groups.setdefault(jobs[i].effects.params("thruster_deadtime")["delay"] > 0, []).append(i)
+        for idx in groups.values():
+            # long and short recordings apart, so short ones do not wait for long ones
+            idx.sort(key=lambda i: self.recs[jobs[i].rec].steps[-1])
+            for a in range(0, len(idx), self.chunk):
+                part = idx[a : a + self.chunk]
+                res = self._run_chunk([jobs[i] for i in part])
+                for i, r in zip(part, res, strict=True):
+                    out[i] = r
+        return out
+
+    def _run_chunk(self, jobs: list[Job]) -> list[np.ndarray | None]:
+        failed: set[int] = set()
+        for _ in range(len(jobs) + 1):
+            live = [k for k in range(len(jobs)) if k not in failed]
+            if not live:
+                return [None] * len(jobs)
+            try:
+                res = self._simulate([jobs[k] for k in live])
+            except SimulationDiverged as exc:
+                failed.add(live[min(exc.vehicle, len(live) - 1)])
+                continue
+            except ValueError as exc:  # e.g. an effect parameter out of its physical range
+                msg = str(exc)
+                bad = [k for k in live if _job_invalid(jobs[k])]
+                if not bad:
+                    raise RecordingError(f"batched simulation failed: {msg}") from exc
+                failed.update(bad)
+                continue
+            out: list[np.ndarray | None] = [None] * len(jobs)
+            for k, r in zip(live, res, strict=True):
+                out[k] = r
+            return out
+        return [None] * len(jobs)
+
+    def _simulate(self, jobs: list[Job]) -> list[np.ndarray]:
+        n = len(jobs)
+        sim, size = self._sim(n)
+        pad = [jobs[0]] * (size - n)
+        alljobs = jobs + pad
+        recs = [self.recs[j.rec] for j in alljobs]
+        sim.set_parameters(
+            coefficients=[j.coefficients for j in alljobs],
+            effects=[j.effects for j in alljobs],
+            ballast=np.array([r.ballast for r in recs]),
+        )
+        eta0 = np.array([j.eta0 if j.eta0 is not None else r.eta0 for j, r in zip(alljobs, recs, strict=True)])
+        nu0 = np.array([j.nu0 if j.nu0 is not None else r.nu0 for j, r in zip(alljobs, recs, strict=True)])
+        sim.reset(eta0, nu0)
+        grid = np.unique(np.concatenate([r.steps for r in {id(r): r for r in recs[:n]}.values()]))
+        n_inst = len(grid)
+        cmd = np.zeros((n_inst, size, 4))
+        pos: list[np.ndarray] = []
+        anchor_at: dict[int, list[tuple[int, np.ndarray]]] = {}
+        anchor_sd: dict[int, np.ndarray] = {}
+        cache: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        for v, (j, r) in enumerate(zip(alljobs, recs, strict=True)):
+            key = j.rec
+            if key not in cache:
+                p = np.searchsorted(grid, r.steps)
+                held = np.searchsorted(r.steps, grid, side="right") - 1
+                c = r.cmd[np.clip(held, 0, len(r.steps) - 1)].copy()
+                c[grid > r.steps[-1]] = 0.0
+                cache[key] = (p, c)
+            p, c = cache[key]
+            cmd[:, v] = c
+            if v < n:
+                pos.append(p)
+                if j.anchor:
+                    sd = np.full(12, np.inf)
+                    for c, v_ in r.anchor_sigma.items():
+                        sd[STATE_INDEX[c]] = v_
+                    anchor_sd[v] = sd
+                    for k, a in r.anchors.items():
+                        anchor_at.setdefault(int(p[k]), []).append((v, a))
+        qpos_all = sim.data.qpos.reshape(size, 7)
+        qvel_all = sim.data.qvel.reshape(size, 6)
+        raw_p = np.empty((n_inst, size, 7))
+        raw_v = np.empty((n_inst, size, 6))
+        for i in range(n_inst):
+            raw_p[i] = qpos_all
+            raw_v[i] = qvel_all
+            if i in anchor_at:
+                vs = np.array([v for v, _ in anchor_at[i]])
+                a = np.array([a for _, a in anchor_at[i]])
+                sa = np.array([anchor_sd[v] for v in vs])
+                e_, n_, _ = frames.mujoco_to_sname(qpos_all[vs], qvel_all[vs])
+                s = np.concatenate([e_, n_], axis=1)
+                m = np.isfinite(a)
+                # soft anchoring: pull towards the measurement by a weight that is ~0 while the simulation
+                # agrees with it to within the anchor's own uncertainty and -> 1 once it has drifted away
+                d = np.where(m, a - s, 0.0)
+                d[:, 3:6] = (d[:, 3:6] + np.pi) % (2 * np.pi) - np.pi
+                z = d / sa
+                wgt = -np.expm1(-0.5 * (z / ANCHOR_K) ** 2)
+                s = s + wgt * d
+                qp, qv = frames.sname_to_mujoco(s[:, :6], s[:, 6:])
+                qpos_all[vs] = qp
+                qvel_all[vs] = qv
+                mujoco.mj_forward(sim.model, sim.data)
+            if i < n_inst - 1:
+                sim.set_command(cmd[i])
+                k = int(grid[i + 1] - grid[i])
+                sim.step(k)
+                self.vehicle_steps += k * size
+        self.batches += 1
+        out = []
+        for v in range(n):
+            e_, n_, _ = frames.mujoco_to_sname(raw_p[pos[v], v], raw_v[pos[v], v])
+            out.append(np.concatenate([e_, n_], axis=1))
+        return out
+
+
+def _job_invalid(job: Job) -> bool:
+    try:
+        Effects.from_dict(job.effects.as_dict())
+    except (ValueError, KeyError):
+        return True
+    return False
+
+
+__all__ = ["CHUNK", "Evaluator", "Job", "Prepared", "STATE", "prepare"]

@@ -1,0 +1,73 @@
+"""``demo_diagnosis``: the diagnosis end to end on a synthetic campaign with one concealed effect and on the
+thesis's 53.4 g descent reconstruction, reports written to disk, a short summary printed and returned."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Any
+
+DEMO_EFFECT = "buoyancy_depth:dB_dz=0.2,z0=1.5"
+
+
+def _summary(d: Any) -> dict[str, Any]:
+    s = d.fit.get("holdout_nrmse_summary", {})
+    return {
+        "named": [{"name": e["name"], "parameters": e["parameters"], "ci": e["ci"], "explanation": e["explanation"]}
+                  for e in d.effects],
+        "undecided": [u["candidates"] for u in d.undecided],
+        "unexplained": [u["dof"] for u in d.unexplained],
+        "holdout_nrmse_before": s.get("mean_nrmse_before"),
+        "holdout_nrmse_after": s.get("mean_nrmse_after"),
+        "holdout_nrmse_reduction": s.get("reduction"),
+        "holdout_nrmse_channels": s.get("channels"),
+        "wall_time_s": d.wall_time_s,
+    }
+
+
+def _print(title: str, s: dict[str, Any]) -> None:
+    print(f"== {title}: {s['wall_time_s']:.0f} s")
+    for e in s["named"] or [{"name": None}]:
+        if e["name"] is None:
+            print("   named: nothing")
+            continue
+        ps = ", ".join(f"{k} = {v:.4g}" + (f" ± {e['ci'][k]:.2g}" if e["ci"].get(k) else "")
+                       for k, v in e["parameters"].items())
+        print(f"   named: {e['name']} ({ps})")
+    if s["undecided"]:
+        print(f"   undecided: {s['undecided']}")
+    if s["unexplained"]:
+        print(f"   unexplained: {s['unexplained']}")
+    b, a, r = s["holdout_nrmse_before"], s["holdout_nrmse_after"], s["holdout_nrmse_reduction"]
+    if b is not None:
+        print(f"   held-out NRMSE (mean over the misfit channels) {b:.4f} -> {a:.4f} ({r:+.0%} reduction)")
+
+
+def demo_diagnosis(out_dir: Path, quick: bool = False) -> dict:
+    """(a) a synthetic campaign with buoyancy_depth (dB_dz 0.2 N/m below z0 1.5 m) concealed, truth written to
+    ``out_dir/truth/`` and not read by the diagnosis, plus held-out recordings; (b) the thesis reconstruction.
+    Reports in ``out_dir/synthetic/`` and ``out_dir/thesis_descent/``. ``quick``: a two-maneuver campaign
+    (descent, depth_steps) and one effect at most. Returns the printed summary."""
+    from .diagnose import diagnose
+    from .reconstruction import load_thesis_descent
+    from .synth import synthesize_campaign
+
+    out = Path(out_dir)
+    t0 = time.perf_counter()
+    maneuvers = ("descent", "depth_steps") if quick else ("surge", "descent", "turn", "depth_steps")
+    camp = synthesize_campaign(DEMO_EFFECT, seed=1, maneuvers=maneuvers)
+    paths = camp.write(out / "campaign", truth_dir=out / "truth")
+    d_syn = diagnose(paths["recordings"], holdout=paths["holdout"], out_dir=out / "synthetic",
+                     max_effects=1 if quick else 3)
+    d_th = diagnose([load_thesis_descent()], out_dir=out / "thesis_descent", max_effects=1 if quick else 3)
+    summary = {
+        "synthetic": {**_summary(d_syn), "concealed (truth, not read by diagnose)": DEMO_EFFECT,
+                      "report": str(out / "synthetic" / "report.md")},
+        "thesis_descent": {**_summary(d_th), "report": str(out / "thesis_descent" / "report.md")},
+        "total_wall_time_s": time.perf_counter() - t0,
+    }
+    _print(f"synthetic campaign ({len(maneuvers)} maneuvers + held-out), concealed {DEMO_EFFECT}",
+           summary["synthetic"])
+    _print("thesis 53.4 g descent (RECONSTRUCTION)", summary["thesis_descent"])
+    print(f"total {summary['total_wall_time_s']:.0f} s; reports under {out}")
+    return summary

@@ -1,0 +1,384 @@
+"""Simulation-error fitting of coefficients and effect parameters to recordings (``autolycus-mj fit``)."""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import scipy.linalg
+
+from ...effects import Effects
+from ...recording import Recording, atomic_write_text
+from ...vehicle import Coefficients, Vehicle, load_vehicle
+from .batch import Evaluator, Prepared, SimulatorFactory, prepare
+from .common import STATE_INDEX, load_recordings, wrap
+from .lm import LMResult, Problem, effective_samples, intervals, levenberg_marquardt, run_one
+from .params import (
+    THESIS_COEFFICIENTS,
+    ParamDef,
+    ParamSpace,
+    coefficient_param,
+    effect_param,
+    init_param,
+    parse_param_names,
+)
+
+INIT_COMPONENTS = ("u", "v", "w", "q", "r")
+
+
+@dataclass
+class ParameterEstimate:
+    name: str
+    value: float
+    start: float
+    ci: float  # 95 % half-width (inf: not identifiable)
+    lower: float
+    upper: float
+    fitted: bool  # False: frozen because the data are insensitive to it
+    at_bound: bool = False
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "value": self.value, "start": self.start, "ci95": _finite(self.ci), "lower": self.lower,
+            "upper": self.upper, "fitted": self.fitted, "at_bound": self.at_bound,
+        }
+
+
+def _finite(v: float) -> float | None:
+    return float(v) if math.isfinite(v) else None
+
+
+@dataclass
+class FitResult:
+    """Outcome of :func:`fit`."""
+
+    coefficients: Coefficients
+    effects: Effects
+    parameters: dict[str, ParameterEstimate]
+    correlation: np.ndarray
+    correlation_names: list[str]
+    warnings: list[str]
+    cost: float
+    n_residuals: int
+    n_effective: float
+    reduced_chi2: float
+    nrmse: dict[str, dict[str, float]]  # free-run simulation, per recording and channel
+    ci_method: str
+    selection: dict[str, Any] = field(default_factory=dict)
+    initial_velocities: dict[str, dict[str, float]] = field(default_factory=dict)
+    wall_time_s: float = 0.0
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "coefficients": self.coefficients.as_dict(),
+            "effects": self.effects.as_dict(),
+            "parameters": {k: v.as_dict() for k, v in self.parameters.items()},
+            "correlation": {"names": self.correlation_names, "matrix": np.round(self.correlation, 4).tolist()},
+            "warnings": self.warnings,
+            "cost": self.cost,
+            "n_residuals": self.n_residuals,
+            "n_effective": self.n_effective,
+            "reduced_chi2": self.reduced_chi2,
+            "nrmse": self.nrmse,
+            "ci_method": self.ci_method,
+            "selection": self.selection,
+            "initial_velocities": self.initial_velocities,
+            "wall_time_s": self.wall_time_s,
+        }
+
+    def to_parameter_dict(self) -> Any:
+        """The fitted parameters as a ``mujoco.sysid.ParameterDict`` (needs mujoco's sysid extras)."""
+        from mujoco.sysid._src.parameter import Parameter, ParameterDict
+
+        pd = ParameterDict()
+        for k, p in self.parameters.items():
+            par = Parameter(k, p.start, p.lower, p.upper, frozen=not p.fitted)
+            par.update_from_vector(np.array([p.value]))
+            pd.add(par)
+        return pd
+
+    def write(self, out_dir: str | Path) -> Path:
+        out = Path(out_dir)
+        path = out / "fit.json"
+        atomic_write_text(path, json.dumps(self.as_dict(), indent=2, default=float) + "\n")
+        lines = ["# Fit", "", "| parameter | start | fitted | 95 % CI | fitted? |", "|---|---|---|---|---|"]
+        for k, p in self.parameters.items():
+            ci = f"±{p.ci:.4g}" if math.isfinite(p.ci) else "not identifiable"
+            lines.append(f"| {k} | {p.start:.4g} | {p.value:.4g} | {ci} | {'yes' if p.fitted else 'frozen'} |")
+        lines += ["", f"reduced chi^2 = {self.reduced_chi2:.3f} (residuals in units of the estimated sensor noise)"]
+        if self.warnings:
+            lines += ["", "## Warnings", ""] + [f"- {w}" for w in self.warnings]
+        lines += ["", "## Free-run NRMSE", ""]
+        for rec, d in self.nrmse.items():
+            lines.append(f"- {rec}: " + ", ".join(f"{c} {v:.3f}" for c, v in d.items()))
+        atomic_write_text(out / "fit.md", "\n".join(lines) + "\n")
+        return path
+
+
+# ---------------------------------------------------------------------- helpers shared with diagnose
+def make_evaluator(
+    recs: Sequence[Recording],
+    *,
+    vehicle: Vehicle | None = None,
+    dt: float | None = None,
+    segment: float | None = 20.0,
+    factory: SimulatorFactory | None = None,
+    t_end: dict[str, float] | None = None,
+) -> Evaluator:
+    vehicle = vehicle if vehicle is not None else load_vehicle()
+    dt = 0.01 if dt is None else float(dt)
+    prepared = [prepare(r, dt, segment=segment, t_end=(t_end or {}).get(r.name)) for r in recs]
+    return Evaluator(prepared, vehicle=vehicle, dt=dt, factory=factory)
+
+
+def init_defs(ev: Evaluator, recs: Sequence[int], free_initial: bool | None) -> list[ParamDef]:
+    out = []
+    for i in recs:
+        p: Prepared = ev.recs[i]
+        if free_initial is False or (free_initial is None and p.init_known):
+            continue
+        for c in INIT_COMPONENTS:
+            if c in p.unmeasured_nu0:
+                out.append(init_param(c, i, p.name, float(p.nu0[("u", "v", "w", "p", "q", "r").index(c)])))
+    return out
+
+
+def select_coefficients(
+    ev: Evaluator,
+    recs: Sequence[int],
+    base: Coefficients,
+    effects: Effects,
+    *,
+    candidates: Sequence[str] = THESIS_COEFFICIENTS,
+    min_r: float = 30.0,
+    rel: float = 1e-3,
+    max_params: int = 8,
+) -> tuple[list[str], dict[str, Any]]:
+    """The coefficients the data excite, by pivoted QR of the sensitivity (a 100 % change, sigma units).
+
+    A coefficient is kept while its sensitivity *independent of those already kept* (|R_kk|) exceeds
+    ``min_r`` (a 10 % change then moves chi^2 by > (0.1 min_r)^2 = 9) and ``rel`` times the largest.
+    """
+    space = ParamSpace([coefficient_param(c, base) for c in candidates], base, effects)
+    prob = Problem(ev, space, recs)
+    x0 = np.zeros(len(space))
+
+    def gen():
+        (r,) = yield from prob.residuals_at([x0])
+        if r is None:
+            raise RuntimeError("the model diverges on the recordings with the starting coefficients")
+        J = yield from prob.jacobian(x0, r, np.arange(len(space)))
+        return J
+
+    J = run_one(ev, gen())
+    norms = np.linalg.norm(J, axis=0)
+    _, R, piv = scipy.linalg.qr(J, mode="economic", pivoting=True)
+    d = np.abs(np.diag(R))
+    chosen: list[str] = []
+    for k, j in enumerate(piv):
+        if k >= max_params or d[k] < min_r or d[k] < rel * d[0]:
+            break
+        chosen.append(candidates[j])
+    info = {
+        "method": "pivoted QR of the sensitivity to a 100 % change of each coefficient (sigma units)",
+        "sensitivity": {c: float(norms[i]) for i, c in enumerate(candidates)},
+        "independent_sensitivity": {candidates[j]: float(d[k]) for k, j in enumerate(piv)},
+        "threshold": min_r,
+        "selected": chosen,
+    }
+    return chosen, info
+
+
+def build_defs(
+    names: Sequence[str], base: Coefficients, *, z_max: float | None = None, starts: dict[str, float] | None = None
+) -> list[ParamDef]:
+    defs = []
+    for n in names:
+        if "." in n:
+            defs.append(effect_param(n, (starts or {}).get(n), z_max=z_max))
+        else:
+            defs.append(coefficient_param(n, base))
+    return defs
+
+
+def summarize(
+    prob: Problem, res: LMResult, *, alpha: float = 0.05
+) -> tuple[dict[str, ParameterEstimate], np.ndarray, list[str], list[str], float, str]:
+    """Parameter estimates, CIs (J^T J covariance x residual variance, widened for residual autocorrelation),
+    correlations and identifiability warnings."""
+    sp = prob.space
+    vals = sp.native(res.x)
+    free = np.flatnonzero(res.free)
+    n_eff = effective_samples(prob, res.r) if res.r is not None else float(prob.n)
+    ci = np.full(len(sp), np.inf)
+    corr = np.zeros((len(free), len(free)))
+    method = "none"
+    warns: list[str] = []
+    if res.J is not None and free.size and res.r is not None:
+        Jn = res.J[:, free] / sp.scale[free]  # SI units
+        # per (recording, channel) residual variance: a channel the model cannot follow (variance >> noise)
+        # must not inflate the uncertainty of parameters that another channel determines
+        w = np.ones(prob.n)
+        for b in prob.blocks:
+            e = res.r[b.rows]
+            if len(e):
+                w[b.rows] = 1.0 / math.sqrt(max(float(e @ e) / len(e), 1.0))
+        cov, half, method = intervals(res.r * w, Jn * w[:, None], alpha)
+        widen = math.sqrt(max(prob.n / max(n_eff, 1.0), 1.0))
+        ci[free] = half * widen
+        sd = np.sqrt(np.clip(np.diag(cov), 1e-300, None))
+        corr = cov / np.outer(sd, sd)
+        # identifiability: tiny singular values of the column-scaled Jacobian
+        cn = np.linalg.norm(Jn, axis=0)
+        cn[cn == 0] = 1.0
+        _, s, vt = np.linalg.svd(Jn / cn, full_matrices=False)
+        if s.size and s[-1] < 1e-3 * s[0]:
+            v = vt[-1]
+            who = [sp.names[free[i]] for i in np.flatnonzero(np.abs(v) > 0.3)]
+            warns.append(
+                f"the data cannot separate {', '.join(who)} (singular value ratio {s[-1] / s[0]:.1e}): "
+                f"only a combination of them is identified"
+            )
+        for a in range(len(free)):
+            for b in range(a + 1, len(free)):
+                if abs(corr[a, b]) > 0.95:
+                    warns.append(
+                        f"{sp.names[free[a]]} and {sp.names[free[b]]} are strongly correlated "
+                        f"(r = {corr[a, b]:+.3f}); their individual values are uncertain"
+                    )
+    est: dict[str, ParameterEstimate] = {}
+    for i, d in enumerate(sp.defs):
+        at_b = bool(res.free[i]) and (abs(res.x[i] - sp.lower[i]) < 1e-9 or abs(res.x[i] - sp.upper[i]) < 1e-9)
+        est[d.name] = ParameterEstimate(d.name, float(vals[i]), d.start, float(ci[i]), d.lower, d.upper,
+                                        bool(res.free[i]), at_b)
+        if res.free[i] and d.kind != "init":
+            if not math.isfinite(ci[i]):
+                warns.append(f"{d.name} is not identifiable from these recordings (infinite confidence interval)")
+            elif ci[i] > 0.5 * max(abs(vals[i]), d.typical):
+                warns.append(f"{d.name} is poorly identified: {vals[i]:.4g} ± {ci[i]:.3g} (95 %)")
+            if at_b:
+                warns.append(f"{d.name} ended at its bound {vals[i]:.4g}")
+    for i in res.insensitive:
+        d = sp.defs[i]
+        if d.kind != "init":
+            warns.append(f"{d.name} was not fitted: the recordings are not sensitive to it")
+    names = [sp.names[i] for i in free]
+    return est, corr, names, warns, n_eff, method
+
+
+def nrmse(ev: Evaluator, states: dict[int, np.ndarray | None], recs: Sequence[int],
+          windows: dict[int, tuple[float, float]] | None = None) -> dict[str, dict[str, float]]:
+    """RMS error / peak-to-peak of the measurement, per recording and channel (optionally in a time window)."""
+    out: dict[str, dict[str, float]] = {}
+    for r in recs:
+        p = ev.recs[r]
+        s = states.get(r)
+        d: dict[str, float] = {}
+        sel = np.ones(len(p.t), bool)
+        if windows and r in windows:
+            a, b = windows[r]
+            sel = (p.t >= a) & (p.t <= b)
+        for c in p.channels:
+            i = STATE_INDEX[c]
+            y = p.y[:, i]
+            m = sel & np.isfinite(y)
+            if s is None or m.sum() < 2:
+                d[c] = math.nan
+                continue
+            e = s[m, i] - y[m]
+            if c in ("phi", "theta", "psi"):
+                e = wrap(e)
+            span = float(np.ptp(y[m]))
+            span = max(span, 4 * p.sigma[c])
+            d[c] = float(np.sqrt(np.mean(e**2)) / span)
+        out[p.name] = d
+    return out
+
+
+def free_run_states(ev: Evaluator, recs: Sequence[int], coefficients: Coefficients, effects: Effects,
+                    nu0: dict[int, np.ndarray] | None = None) -> dict[int, np.ndarray | None]:
+    from .batch import Job
+
+    jobs = [Job(r, coefficients, effects, None, (nu0 or {}).get(r), anchor=False) for r in recs]
+    res = ev.run(jobs)
+    return dict(zip(recs, res, strict=True))
+
+
+def initial_velocities(space: ParamSpace, x: np.ndarray, ev: Evaluator) -> dict[int, np.ndarray]:
+    out: dict[int, np.ndarray] = {}
+    for i, d in enumerate(space.defs):
+        if d.kind == "init" and d.rec is not None:
+            v = out.setdefault(d.rec, ev.recs[d.rec].nu0.copy())
+            v[("u", "v", "w", "p", "q", "r").index(d.key)] = space.native(x)[i]
+    return out
+
+
+# ---------------------------------------------------------------------- the public function
+def fit(
+    recordings: Sequence[Recording | str | Path],
+    *,
+    coefficients: str | Coefficients = "final",
+    params: str | Sequence[str] | None = None,
+    effects: Effects | None = None,
+    vehicle: Vehicle | None = None,
+    segment: float | None = 20.0,
+    dt: float | None = None,
+    free_initial: bool | None = None,
+    max_iter: int = 25,
+    factory: SimulatorFactory | None = None,
+) -> FitResult:
+    """Fit coefficients (and effect parameters) to recordings by simulation error with multiple shooting.
+
+    Args:
+        recordings: recordings or paths (any subset of channels; see :mod:`autolycus_mj.recording`).
+        coefficients: the starting coefficient set (name in the vehicle file or a Coefficients).
+        params: names to fit: coefficients (``Xuu``) and/or effect parameters (``thruster_lag.tau``);
+            default: the coefficients the data excite (pivoted-QR sensitivity selection).
+        effects: effects held in the model (their parameters can be named in ``params`` to fit them).
+        segment: multiple-shooting segment length in s (None: one simulation per recording).
+        free_initial: estimate unmeasured initial velocities per recording (default: where the sidecar
+            has no initial_state).
+    """
+    import time
+
+    t0 = time.perf_counter()
+    vehicle = vehicle if vehicle is not None else load_vehicle()
+    recs = load_recordings(recordings)
+    base = vehicle.coefficients(coefficients) if isinstance(coefficients, str) else coefficients
+    eff = effects if effects is not None else Effects()
+    ev = make_evaluator(recs, vehicle=vehicle, dt=dt, segment=segment, factory=factory)
+    idx = list(range(len(recs)))
+    names = parse_param_names(params)
+    selection: dict[str, Any] = {}
+    if names is None:
+        names, selection = select_coefficients(ev, idx, base, eff)
+        if not names:
+            raise RuntimeError("the recordings are not sensitive to any coefficient; name --params explicitly")
+    z_max = max((float(np.nanmax(p.y[:, STATE_INDEX["z"]])) for p in ev.recs if "z" in p.channels), default=None)
+    starts = {n: v for e, d in eff.as_dict().items() for k, v in d.items() if (n := f"{e}.{k}") in names}
+    defs = build_defs(names, base, z_max=z_max, starts=starts) + init_defs(ev, idx, free_initial)
+    space = ParamSpace(defs, base, eff)
+    prob = Problem(ev, space, idx)
+    res = run_one(ev, levenberg_marquardt(prob, np.zeros(len(space)), max_iter=max_iter, prune=True,
+                                          min_sensitivity=0.3))
+    if not res.success:
+        raise RuntimeError(f"fit failed: {res.message}")
+    est, corr, cnames, warns, n_eff, method = summarize(prob, res)
+    c, e, _ = space.build(res.x, -1, np.zeros(6))
+    nu0 = initial_velocities(space, res.x, ev)
+    st = free_run_states(ev, idx, c, e, nu0)
+    dof = max(prob.n - int(res.free.sum()), 1)
+    return FitResult(
+        coefficients=c, effects=e, parameters={k: v for k, v in est.items() if not k.startswith("init.")},
+        correlation=corr, correlation_names=cnames, warnings=warns, cost=res.cost, n_residuals=prob.n,
+        n_effective=n_eff, reduced_chi2=2 * res.cost / dof, nrmse=nrmse(ev, st, idx), ci_method=method,
+        selection=selection,
+        initial_velocities={ev.recs[r].name: dict(zip(("u", "v", "w", "p", "q", "r"), v.tolist(), strict=True))
+                            for r, v in nu0.items()},
+        wall_time_s=time.perf_counter() - t0,
+    )

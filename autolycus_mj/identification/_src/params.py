@@ -1,0 +1,185 @@
+"""Parameters of a fit: hydrodynamic coefficients, effect parameters and per-recording initial velocities.
+
+A fit works in normalised coordinates ``x = (value - start) / scale`` so that one unit is a plausible change
+of every parameter; bounds, finite-difference steps and confidence intervals are converted back to SI.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from ...effects import EFFECT_PARAMETERS, Effects
+from ...vehicle import COEFFICIENT_UNITS, NEGATIVE_COEFFICIENTS, Coefficients
+
+THESIS_COEFFICIENTS: tuple[str, ...] = (
+    "Xud", "Yvd", "Yrd", "Zwd", "Zqd", "Kpd", "Mqd", "Nrd",
+    "Xuu", "Yvv", "Zww", "Kpp", "Mqq", "Mww", "Nrr", "Nvv",
+)
+ADDED_MASS = frozenset({"Xud", "Yvd", "Yrd", "Zwd", "Zqd", "Kpd", "Mqd", "Nrd"})
+
+# effect parameter -> (lower, upper, scale, typical magnitude of a real effect, finite-difference step)
+EFFECT_SPEC: dict[str, tuple[float, float, float, float, float]] = {
+    "buoyancy_depth.dB_dz": (-2.0, 2.0, 0.1, 0.2, 1e-3),
+    "buoyancy_depth.z0": (0.0, 50.0, 1.0, 1.0, 1e-2),
+    "buoyancy_offset.dB": (-5.0, 5.0, 0.1, 0.2, 1e-3),
+    "thruster_lag.tau": (0.0, 5.0, 0.5, 0.8, 5e-3),
+    "thruster_deadtime.delay": (0.0, 2.0, 0.2, 0.4, 0.04),
+    "reverse_thrust_loss.eta": (0.0, 1.5, 0.2, 0.3, 1e-3),
+    "thrust_gain.gain_port": (0.2, 2.0, 0.2, 0.2, 1e-3),
+    "thrust_gain.gain_stbd": (0.2, 2.0, 0.2, 0.2, 1e-3),
+    "thrust_gain.gain_fore": (0.2, 2.0, 0.2, 0.2, 1e-3),
+    "thrust_gain.gain_aft": (0.2, 2.0, 0.2, 0.2, 1e-3),
+    "current.vx": (-0.5, 0.5, 0.05, 0.07, 1e-4),
+    "current.vy": (-0.5, 0.5, 0.05, 0.07, 1e-4),
+    "linear_damping.Xu": (-100.0, 0.0, 5.0, 5.0, 1e-2),
+    "linear_damping.Yv": (-200.0, 0.0, 10.0, 10.0, 1e-2),
+    "linear_damping.Zw": (-200.0, 0.0, 10.0, 10.0, 1e-2),
+    "linear_damping.Kp": (-5.0, 0.0, 0.1, 0.1, 1e-4),
+    "linear_damping.Mq": (-50.0, 0.0, 1.0, 1.0, 1e-3),
+    "linear_damping.Nr": (-50.0, 0.0, 1.0, 1.0, 1e-3),
+    "cg_offset.dx": (-0.03, 0.03, 0.002, 0.002, 1e-5),
+    "cg_offset.dy": (-0.03, 0.03, 0.002, 0.002, 1e-5),
+    "cg_offset.dz": (-0.03, 0.03, 0.002, 0.003, 1e-5),
+}
+# initial velocity of one recording: (bound, scale, fd)
+INIT_SPEC: dict[str, tuple[float, float, float]] = {
+    "u": (1.0, 0.05, 1e-4), "v": (1.0, 0.05, 1e-4), "w": (1.0, 0.05, 1e-4),
+    "p": (2.0, 0.05, 1e-4), "q": (2.0, 0.05, 1e-4), "r": (2.0, 0.05, 1e-4),
+}
+_NU = ("u", "v", "w", "p", "q", "r")
+
+
+@dataclass(frozen=True)
+class ParamDef:
+    """One scalar parameter of a fit (SI)."""
+
+    name: str  # "Xuu", "buoyancy_depth.dB_dz", "init.w@surge"
+    kind: str  # "coef" | "effect" | "init"
+    start: float
+    lower: float
+    upper: float
+    scale: float
+    fd: float  # finite-difference step, SI
+    typical: float  # plausible size of a change (used to judge whether the data are sensitive to it)
+    neutral: float | None = None  # the value meaning "effect absent"
+    rec: int | None = None  # recording index for "init"
+
+    @property
+    def effect(self) -> str:
+        return self.name.split(".")[0]
+
+    @property
+    def key(self) -> str:
+        return self.name.split(".", 1)[1].split("@")[0] if "." in self.name else self.name
+
+
+def coefficient_param(name: str, base: Coefficients, start: float | None = None) -> ParamDef:
+    """A coefficient with bounds and scale from ``base`` (the prior, e.g. the thesis values), starting at
+    ``start`` (default: the base value)."""
+    if name not in COEFFICIENT_UNITS:
+        raise KeyError(f"unknown coefficient {name!r}; known: {sorted(COEFFICIENT_UNITS)}")
+    c0 = float(getattr(base, name))
+    s = abs(c0) if c0 != 0 else 1.0
+    if name in NEGATIVE_COEFFICIENTS:
+        lo, hi = (10.0 * c0, 0.05 * c0) if c0 < 0 else (-10.0 * s, 0.0)
+    else:
+        lo, hi = c0 - 10.0 * s, c0 + 10.0 * s
+    st = c0 if start is None else float(np.clip(start, lo, hi))
+    return ParamDef(name, "coef", st, lo, hi, s, 1e-3 * s, 0.2 * s)
+
+
+def effect_param(name: str, start: float | None = None, *, z_max: float | None = None) -> ParamDef:
+    eff, key = name.split(".", 1)
+    if eff not in EFFECT_PARAMETERS or key not in EFFECT_PARAMETERS[eff]:
+        raise KeyError(
+            f"unknown effect parameter {name!r}; use EFFECT.PARAM with EFFECT_PARAMETERS, e.g. buoyancy_depth.dB_dz"
+        )
+    lo, hi, scale, typical, fd = EFFECT_SPEC[name]
+    if name == "buoyancy_depth.z0" and z_max is not None:
+        hi = max(float(z_max), 0.5)
+    neutral = Effects().params(eff)[key] if key != "z0" else None
+    s0 = (neutral if neutral is not None else 0.0) if start is None else float(start)
+    return ParamDef(name, "effect", float(np.clip(s0, lo, hi)), lo, hi, scale, fd, typical, neutral)
+
+
+def init_param(component: str, rec: int, rec_name: str, start: float = 0.0) -> ParamDef:
+    b, s, fd = INIT_SPEC[component]
+    return ParamDef(f"init.{component}@{rec_name}", "init", float(start), -b, b, s, fd, s, None, rec)
+
+
+class ParamSpace:
+    """Maps a normalised parameter vector to simulator inputs (coefficients, effects, initial state)."""
+
+    def __init__(
+        self,
+        defs: Sequence[ParamDef],
+        base_coefficients: Coefficients,
+        base_effects: Effects,
+    ) -> None:
+        names = [d.name for d in defs]
+        if len(set(names)) != len(names):
+            raise ValueError(f"duplicated parameter(s) in {names}")
+        self.defs = list(defs)
+        self.base_coefficients = base_coefficients
+        self.base_effects = base_effects
+        self.start = np.array([d.start for d in defs], dtype=float)
+        self.scale = np.array([d.scale for d in defs], dtype=float)
+        self.lower = (np.array([d.lower for d in defs]) - self.start) / self.scale
+        self.upper = (np.array([d.upper for d in defs]) - self.start) / self.scale
+        self.fd = np.array([d.fd for d in defs]) / self.scale
+
+    def __len__(self) -> int:
+        return len(self.defs)
+
+    @property
+    def names(self) -> list[str]:
+        return [d.name for d in self.defs]
+
+    def native(self, x: np.ndarray) -> np.ndarray:
+        return self.start + self.scale * np.asarray(x, dtype=float)
+
+    def normalised(self, values: np.ndarray) -> np.ndarray:
+        return (np.asarray(values, dtype=float) - self.start) / self.scale
+
+    def affects(self, i: int, rec: int) -> bool:
+        d = self.defs[i]
+        return d.kind != "init" or d.rec == rec
+
+    def build(self, x: np.ndarray, rec: int, nu0: np.ndarray) -> tuple[Coefficients, Effects, np.ndarray | None]:
+        v = self.native(x)
+        coef: dict[str, float] = {}
+        eff = {k: dict(p) for k, p in self.base_effects.as_dict().items()}
+        nu = None
+        for d, val in zip(self.defs, v, strict=True):
+            if d.kind == "coef":
+                coef[d.name] = float(val)
+            elif d.kind == "effect":
+                eff.setdefault(d.effect, {})[d.key] = float(val)
+            elif d.rec == rec:
+                if nu is None:
+                    nu = np.array(nu0, dtype=float)
+                nu[_NU.index(d.key)] = float(val)
+        c = self.base_coefficients.replace(**coef) if coef else self.base_coefficients
+        return c, Effects.from_dict(eff), nu
+
+    def values(self, x: np.ndarray) -> dict[str, float]:
+        return dict(zip(self.names, self.native(x).tolist(), strict=True))
+
+
+def parse_param_names(text: str | Sequence[str] | None) -> list[str] | None:
+    if text is None:
+        return None
+    items = text.split(",") if isinstance(text, str) else list(text)
+    return [s.strip() for s in items if s.strip()]
+
+
+def effects_with(base: Effects, values: Mapping[str, float]) -> Effects:
+    d = {k: dict(v) for k, v in base.as_dict().items()}
+    for name, val in values.items():
+        if "." in name and not name.startswith("init."):
+            e, k = name.split(".", 1)
+            d.setdefault(e, {})[k] = float(val)
+    return Effects.from_dict(d)

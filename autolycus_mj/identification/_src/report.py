@@ -1,0 +1,241 @@
+"""The diagnosis report: report.md with PNG plots, and overlay .rrd files (Rerun) where available."""
+
+from __future__ import annotations
+
+import math
+import os
+import tempfile
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from ...recording import Recording, atomic_write_text
+from .common import STATE_INDEX, UNIT, display_scale, wrap
+
+if TYPE_CHECKING:
+    from .diagnose import Diagnosis
+
+
+def _save(fig: Any, path: Path) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".png")
+    os.close(fd)
+    try:
+        fig.savefig(tmp, dpi=90, format="png")
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+
+
+def _sim_recording(ev: Any, i: int, s: np.ndarray, label: str) -> Recording:
+    p = ev.recs[i]
+    return Recording.from_states(p.t, s[:, :6], s[:, 6:], p.cmd, name=f"{p.name}_{label}")
+
+
+def _plot_runs(ev: Any, idx: list[int], before: dict, after: dict, path: Path, title: str,
+               highlight: dict[str, Any] | None = None, windows: dict | None = None) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    chans = sorted({c for i in idx for c in ev.recs[i].channels}, key=lambda c: list(STATE_INDEX).index(c))
+    fig, axes = plt.subplots(len(idx), len(chans), figsize=(3.6 * len(chans), 2.3 * len(idx)), squeeze=False)
+    for a, i in enumerate(idx):
+        p = ev.recs[i]
+        for b, c in enumerate(chans):
+            ax = axes[a][b]
+            if c not in p.channels:
+                ax.set_visible(False)
+                continue
+            k = STATE_INDEX[c]
+            sc = display_scale(c)
+            y = p.y[:, k]
+            ax.plot(p.t, y * sc, ".", ms=1.5, color="0.5", label="measured")
+            for st, col, lab in ((before, "tab:red", "before"), (after, "tab:blue", "after")):
+                s = st.get(i)
+                if s is not None:
+                    v = s[:, k]
+                    if c in ("phi", "theta", "psi"):
+                        v = y + wrap(v - y) if c == "psi" else v
+                    ax.plot(p.t, v * sc, "-", lw=1.0, color=col, label=lab)
+            if highlight and highlight.get("recording") == p.name and highlight.get("channel") == c:
+                ax.axvspan(highlight["t_start"], highlight["t_end"], color="orange", alpha=0.25, label="mismatch")
+            if windows and i in windows:
+                ax.axvspan(windows[i][0], windows[i][1], color="green", alpha=0.08, label="held out")
+            ax.set_title(f"{p.name}: {c} ({UNIT[c]})", fontsize=8)
+            ax.tick_params(labelsize=7)
+            if a == 0 and b == 0:
+                ax.legend(fontsize=6)
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    _save(fig, path)
+    plt.close(fig)
+
+
+def _plot_residuals(diag: Diagnosis, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    pl = diag._plots
+    ev = pl["ev"]
+    models = (("before (baseline fit)", pl["baseline_model"], "tab:red"), ("after", pl["final_model"], "tab:blue"))
+    chans = sorted({b.channel for b in models[0][1].problem.blocks}, key=lambda c: list(STATE_INDEX).index(c))
+    fig, axes = plt.subplots(len(chans), 1, figsize=(11, 1.9 * len(chans)), squeeze=False)
+    for k, c in enumerate(chans):
+        ax = axes[k][0]
+        for lab, m, col in models:
+            r = m.result.r
+            if r is None:
+                continue
+            r = r / m.problem.w
+            off = 0.0
+            for b in m.problem.blocks:
+                if b.channel != c:
+                    continue
+                p = ev.recs[b.rec]
+                ax.plot(off + p.t[b.samples], r[b.rows], lw=0.6, color=col, label=lab if off == 0 else None)
+                off += p.duration + 5
+        ax.axhline(2, color="0.7", lw=0.5)
+        ax.axhline(-2, color="0.7", lw=0.5)
+        ax.set_ylabel(f"{c} / sigma", fontsize=8)
+        ax.tick_params(labelsize=7)
+        if k == 0:
+            ax.legend(fontsize=7)
+    axes[-1][0].set_xlabel("time, recordings laid end to end (s)", fontsize=8)
+    fig.suptitle("residuals (simulated - measured) in units of the estimated sensor noise", fontsize=10)
+    fig.tight_layout()
+    _save(fig, path)
+    plt.close(fig)
+
+
+def _fmt(v: Any, nd: int = 3) -> str:
+    if v is None:
+        return "-"
+    if isinstance(v, float):
+        if not math.isfinite(v):
+            return "-"
+        return f"{v:.{nd}g}"
+    return str(v)
+
+
+def write_report(diag: Diagnosis, out: Path) -> None:
+    out.mkdir(parents=True, exist_ok=True)
+    pl = diag._plots
+    images: list[tuple[str, str]] = []
+    if pl:
+        ev = pl["ev"]
+        try:
+            _plot_runs(ev, pl["fit_idx"], pl["fit_before"], pl["fit_after"], out / "fit_recordings.png",
+                       "fitted recordings: measured vs simulated (free run) before and after", diag.mismatch)
+            images.append(("Fitted recordings", "fit_recordings.png"))
+            _plot_runs(ev, pl["hold_idx"], pl["before"], pl["after"], out / "holdout.png",
+                       "held-out recordings: measured vs simulated (free run) before and after",
+                       windows=pl.get("windows"))
+            images.append(("Held-out recordings", "holdout.png"))
+            _plot_residuals(diag, out / "residuals.png")
+            images.append(("Residuals per channel (multiple-shooting fit)", "residuals.png"))
+        except ImportError:
+            pass
+    rrd_note = _write_rrd(diag, out)
+    L: list[str] = ["# Diagnosis", ""]
+    m = diag.mismatch
+    if m:
+        L += ["## Where the model and the recordings disagree (baseline fit)", "",
+              f"Largest mismatch: **{m['dof']}** ({m['channel']}) in recording `{m['recording']}`, "
+              f"t = {m['t_start']:.1f}-{m['t_end']:.1f} s, {m['size_display']} ({m['size_sigma']:.1f} sigma).",
+              ""]
+        if m.get("regime"):
+            L += [f"It is worst {m['regime']['worst']}.", ""]
+        L += ["Misfit per channel (chi^2 per sample; 1 = noise): " +
+              ", ".join(f"{c} {v:.2f}" for c, v in m["chi2_per_sample"].items()), ""]
+    L += ["## Physics the model left out", ""]
+    if diag.effects:
+        for k, e in enumerate(diag.effects, 1):
+            ev_ = e["evidence"]
+            L.append(f"{k}. **{e['name']}**: {e['explanation']}.")
+            L.append(f"   Evidence: chi^2 {ev_['chi2_before']:.0f} -> {ev_['chi2_after']:.0f} "
+                     f"(N = {ev_['n_residuals']}, effective {ev_['n_effective']:.0f}), F-test p = "
+                     f"{ev_['p_value']:.2g}, delta BIC = {ev_['delta_bic']:.0f}, "
+                     f"{ev_['fraction_of_misfit_explained']:.0%} of the misfit removed.")
+            ps = ", ".join(f"{p} = {_fmt(v, 4)}" + (f" ± {_fmt(e['ci'].get(p), 2)}" if e["ci"].get(p) else "")
+                           for p, v in e["parameters"].items())
+            L.append(f"   Parameters (95 % CI): {ps}.")
+            if e.get("undecided_with"):
+                L.append(f"   Undecided against: {', '.join(e['undecided_with'])} (see below).")
+        L.append("")
+    else:
+        L += ["No candidate effect improves the fit significantly.", ""]
+    if diag.undecided:
+        L += ["## Undecided", ""]
+        for u in diag.undecided:
+            sm = u["separating_maneuver"]
+            L.append(f"- {u['reason']}. Kept in the model: {u['kept_in_model']}. To separate them, record "
+                     f"**{sm.get('in_words', sm['description'])}** (synth maneuver `{sm['maneuver']}`, predicted "
+                     f"difference " + ", ".join(f"{c} {v:.1f} sigma" for c, v in
+                                                 sm["predicted_rms_difference_sigma"].items()) + ").")
+        L.append("")
+    if diag.unexplained:
+        L += ["## Unexplained", ""] + [f"- {u['description']}." for u in diag.unexplained] + [""]
+    f = diag.fit
+    L += ["## Held-out NRMSE (free-run simulation)", "", f"Held out: {f['holdout_mode']}.", "",
+          "| recording | channel | thesis | before | after | reduction |", "|---|---|---|---|---|---|"]
+    for rn, d in f["before"]["holdout_nrmse"].items():
+        for c, v in d.items():
+            a = f["after"]["holdout_nrmse"][rn][c]
+            t = f["thesis"]["holdout_nrmse"][rn][c]
+            red = f["nrmse_reduction"][rn][c]
+            rp = _fmt(red * 100 if red is not None else None)
+            L.append(f"| {rn} | {c} | {_fmt(t)} | {_fmt(v)} | {_fmt(a)} | {rp} % |")
+    L += ["", f"NRMSE: {f['nrmse_definition']}.", ""]
+    sm_ = f.get("holdout_nrmse_summary")
+    if sm_ and sm_.get("reduction") is not None:
+        L += [f"**Held-out criterion**: mean NRMSE {sm_['mean_nrmse_before']:.4f} -> {sm_['mean_nrmse_after']:.4f}, "
+              f"reduction {100 * sm_['reduction']:.0f} % over {len(sm_['channels'])} channel(s) ({sm_['basis']}). "
+              f"Definition: {sm_['definition']}.", ""]
+    L += ["## Rejected candidates", "", "| effect | reason |", "|---|---|"]
+    L += [f"| {r['name']} | {r['reason']} |" for r in diag.rejected]
+    L += ["", "## Plots", ""] + [f"### {t}\n\n![{t}]({p})\n" for t, p in images]
+    if rrd_note:
+        L += ["", rrd_note]
+    if diag.notes:
+        L += ["", "## Notes", ""] + [f"- {n}" for n in diag.notes]
+    L += ["", f"Wall time: {diag.wall_time_s:.1f} s."]
+    atomic_write_text(out / "report.md", "\n".join(L) + "\n")
+
+
+def _write_rrd(diag: Diagnosis, out: Path) -> str:
+    pl = diag._plots
+    if not pl:
+        return ""
+    try:
+        from ...visualization import log_overlay  # type: ignore[attr-defined]
+    except (ImportError, AttributeError) as exc:
+        diag.notes.append(f"overlay.rrd not written: the Rerun overlay is unavailable ({exc})")
+        return ""
+    ev = pl["ev"]
+    idx = pl["fit_idx"]
+    name = diag.mismatch.get("recording") if diag.mismatch else None
+    written = []
+    try:
+        for i in idx:
+            p = ev.recs[i]
+            sims = []
+            for st, lab in ((pl["fit_before"], "before"), (pl["fit_after"], "after")):
+                if st.get(i) is not None:
+                    sims.append((lab, _sim_recording(ev, i, st[i], lab)))
+            meas = p.rec
+            target = out / ("overlay.rrd" if (p.name == name or (name is None and i == idx[0])) else
+                            f"overlay_{p.name}.rrd")
+            log_overlay(meas, sims, target)
+            written.append(target.name)
+    except Exception as exc:  # noqa: BLE001 - the report must not fail because of the viewer
+        diag.notes.append(f"overlay.rrd not written: {type(exc).__name__}: {exc}")
+        return ""
+    return "Rerun overlays (measured vs before/after): " + ", ".join(f"`{w}`" for w in written) + \
+        " (`overlay.rrd` is the recording with the largest mismatch)."

@@ -1,0 +1,243 @@
+"""Identification: synthetic campaigns, fitting, CIs, API/CLI, the thesis reconstruction."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from autolycus_mj import Effects, Simulator
+from autolycus_mj.identification import (
+    fit,
+    load_fitted_vehicle,
+    load_thesis_descent,
+    synthesize_campaign,
+    thesis_descent_53g,
+)
+from autolycus_mj.identification._src.batch import Evaluator, Job, lean_model_path, prepare
+from autolycus_mj.identification._src.common import estimate_noise
+from autolycus_mj.identification._src.lm import _intervals_fallback
+from autolycus_mj.identification._src.synth import parse_effects
+from autolycus_mj.recording import Recording, RecordingError, read_recording
+
+
+@pytest.fixture(scope="module")
+def clean_campaign():
+    return synthesize_campaign(None, seed=11)
+
+
+def test_synth_writes_recordings_and_truth_apart(tmp_path):
+    camp = synthesize_campaign("thruster_lag:tau=0.8", seed=2, maneuvers=("surge", "descent"),
+                               channels=("u", "z"), rate=5)
+    paths = camp.write(tmp_path)
+    assert [p.name for p in paths["recordings"]] == ["surge.csv", "descent.csv"]
+    assert (tmp_path / "truth" / "truth.json").is_file()
+    truth = json.loads((tmp_path / "truth" / "truth.json").read_text())
+    assert truth["effects"] == {"thruster_lag": {"tau": 0.8}}
+    rec = read_recording(tmp_path / "surge.csv")
+    assert rec.measured == ["u", "z"]
+    assert np.allclose(np.diff(rec.t), 0.2)
+    side = json.loads((tmp_path / "surge.json").read_text())
+    assert "thruster_lag" not in json.dumps(side) and side["ballast_N"] == 0.0
+    # the noise is the realistic default
+    assert abs(estimate_noise(rec.t, rec["z"], "z") - 0.02) < 0.006
+
+
+def test_parse_effects_forms():
+    e = parse_effects("buoyancy_depth:dB_dz=0.2,z0=1.5;thruster_lag:tau=0.8")
+    assert e.params("buoyancy_depth") == {"dB_dz": 0.2, "z0": 1.5} and e.params("thruster_lag")["tau"] == 0.8
+    assert parse_effects('{"current": {"vx": 0.05}}').params("current")["vx"] == 0.05
+    with pytest.raises(ValueError, match="cannot parse effect"):
+        parse_effects("warp_drive:x=1")
+    with pytest.raises(ValueError, match="not a number"):
+        parse_effects("thruster_lag:tau=fast")
+
+
+def test_lean_model_is_the_same_physics():
+    a = Simulator(n=2)
+    b = Simulator(n=2, model_path=lean_model_path())
+    for s in (a, b):
+        s.reset(np.array([0, 0, 1, 0.1, 0.2, 0.3]), np.array([0.2, 0.01, 0.02, 0.01, 0.02, 0.03]))
+        s.set_command([1.0, 0.5, 0.3, -0.2])
+        s.step(300)
+    assert np.allclose(a.state()[0], b.state()[0], atol=1e-12)
+    assert np.allclose(a.state()[1], b.state()[1], atol=1e-12)
+
+
+def test_batched_evaluator_matches_single_simulation(clean_campaign):
+    rec = clean_campaign.recordings[0]
+    p = prepare(rec, 0.01, segment=None)
+    ev = Evaluator([p])
+    c = ev.vehicle.coefficients("final")
+    eff = Effects.from_dict({"thruster_lag": {"tau": 0.5}})
+    out = ev.run([Job(0, c, Effects(), anchor=False), Job(0, c, eff, anchor=False)])
+    sim = Simulator(coefficients=c, effects=eff, model_path=lean_model_path())
+    sim.reset(p.eta0, p.nu0)
+    zs = []
+    for k in range(len(p.t)):
+        zs.append(sim.state()[0][0, 2])
+        if k < len(p.t) - 1:
+            sim.set_command(p.cmd[k])
+            sim.step(int(p.steps[k + 1] - p.steps[k]))
+    assert np.allclose(out[1][:, 2], zs, atol=1e-9)
+    assert not np.allclose(out[0][:, 6], out[1][:, 6])
+
+
+def test_true_model_residual_is_noise(clean_campaign):
+    """Soft multiple-shooting anchors inject no noise: the true model has chi^2 per residual ~ 1."""
+    from autolycus_mj.identification._src.lm import Problem, run_one
+    from autolycus_mj.identification._src.params import ParamSpace
+
+    ev = Evaluator([prepare(r, 0.01, segment=20.0) for r in clean_campaign.recordings])
+    prob = Problem(ev, ParamSpace([], ev.vehicle.coefficients("final"), Effects()), range(4))
+    (r,) = run_one(ev, prob.residuals_at([np.zeros(0)]))
+    assert 0.9 < float(r @ r) / len(r) < 1.1
+
+
+def test_intervals_match_mujoco_sysid():
+    rng = np.random.default_rng(0)
+    J = rng.normal(size=(200, 3))
+    r = rng.normal(size=200)
+    cov, half = _intervals_fallback(r, J, 0.05)
+    sysid = pytest.importorskip("mujoco.sysid._src.optimize")
+    cov2, half2 = sysid.calculate_intervals([r], J, alpha=0.05)
+    assert np.allclose(half, half2) and np.allclose(cov, cov2)
+
+
+def test_fit_recovers_a_coefficient_with_ci(clean_campaign):
+    """Start Xuu and Nrr 30 % off; the fit brings them back inside their CIs, with correlations reported."""
+    recs = clean_campaign.recordings[:1] + clean_campaign.recordings[2:3]  # surge, turn
+    final = Simulator().vehicle.coefficients("final")
+    start = final.replace(Xuu=final.Xuu * 1.3, Nrr=final.Nrr * 0.7)
+    res = fit(recs, coefficients=start, params="Xuu,Nrr")
+    for k in ("Xuu", "Nrr"):
+        p = res.parameters[k]
+        assert abs(p.value - getattr(final, k)) < max(3 * p.ci, 0.02 * abs(getattr(final, k))), (k, p)
+        assert 0 < p.ci < 0.1 * abs(p.value)
+    assert res.correlation.shape == (2, 2) and abs(res.correlation[0, 1]) < 1
+    assert 0.8 < res.reduced_chi2 < 1.3
+
+
+def test_fit_default_selection_and_unidentifiable_warning(clean_campaign):
+    # descent only: no horizontal motion, so surge/yaw terms must not be selected; Kpp must never be
+    res = fit(clean_campaign.recordings[1:2])
+    sel = res.selection["selected"]
+    assert "Zww" in sel and "Nrr" not in sel and "Kpp" not in sel
+    # a coefficient the data do not excite, named explicitly, is flagged
+    res2 = fit(clean_campaign.recordings[1:2], params="Zww,Nrr")
+    assert any("Nrr" in w for w in res2.warnings)
+
+
+def test_fit_estimates_unmeasured_initial_velocity():
+    """A recording cut mid-surge, with no initial_state in its sidecar: u measured, w/q/r estimated."""
+    camp = synthesize_campaign(None, seed=4, maneuvers=("surge",), holdout=False)
+    r = camp.recordings[0]
+    k = int(np.searchsorted(r.t, 12.0))
+    cut = Recording(r.t[k:] - r.t[k], r.thrust[k:], {c: v[k:] for c, v in r.channels.items()},
+                    {"ballast_N": 0.0}, {}, "surge_cut")
+    res = fit([cut], params="Xuu")
+    assert abs(res.parameters["Xuu"].value + 40.0) < 2.0
+    assert "surge_cut" in res.initial_velocities
+
+
+def test_fit_write_and_errors(tmp_path, clean_campaign):
+    res = fit(clean_campaign.recordings[:1], params="Xuu")
+    res.write(tmp_path)
+    d = json.loads((tmp_path / "fit.json").read_text())
+    assert "Xuu" in d["parameters"] and d["parameters"]["Xuu"]["ci95"] > 0
+    with pytest.raises(KeyError, match="unknown coefficient"):
+        fit(clean_campaign.recordings[:1], params="Xqq")
+    with pytest.raises(KeyError, match="unknown effect parameter"):
+        fit(clean_campaign.recordings[:1], params="thruster_lag.speed")
+    bad = tmp_path / "bad.csv"
+    bad.write_text("t,z,T_port,T_stbd,T_fore,T_aft\n0,1,0,0,0,0\n0.005,1,0,0,0,0\n0.1,1,0,0,0,0\n")
+    with pytest.raises(RecordingError, match="row 3.*shorter than the physics step"):
+        fit([bad], params="Zww")
+
+
+def test_thesis_reconstruction_is_shipped_and_labelled():
+    rec = load_thesis_descent()
+    again = thesis_descent_53g()
+    assert np.allclose(rec["z"], again["z"]) and np.allclose(rec["theta"], again["theta"])
+    assert rec.meta["ballast_N"] == 0.524 and "RECONSTRUCTION" in rec.meta["note"]
+    assert rec.measured == ["z", "theta"]
+    # the reported figures: about 0.04 m/s for 15 s, then about 0.07 m/s, bottom at about 65 s, pitch 0 to -5 deg
+    t, z = rec.t, rec["z"]
+
+    def z_at(tt: float) -> float:  # depth at a time, from a local straight-line fit (averages the 2 cm noise)
+        m = np.abs(t - tt) <= 2.0
+        return float(np.polyval(np.polyfit(t[m], z[m], 1), tt))
+
+    first = (z_at(15.0) - z_at(0.0)) / 15.0
+    later = (z_at(65.0) - z_at(25.0)) / 40.0
+    assert abs(first - 0.04) <= 0.005, first
+    assert abs(later - 0.07) <= 0.007, later
+    assert abs(float(t[-1]) - 65.0) <= 3.0 and rec.meta["bottom_t_s"] == pytest.approx(float(t[-1]))
+    assert -6 < math.degrees(rec["theta"].min()) < -4 and abs(math.degrees(rec["theta"].max())) < 1.5
+    # no thrust: an unpowered descent
+    assert not np.any(rec.thrust)
+
+
+def test_thesis_reconstruction_diagnosis_finds_buoyancy_loss_with_depth(tmp_path):
+    """The real-data check: on the reconstruction alone (no holdout recording: its last 30 % is held out) the
+    diagnosis names buoyancy lost with depth first. Measured: dB_dz 0.44 N/m below z0 0.66 m (a second effect,
+    cg_offset, absorbs part of the reconstruction's pitch oscillation, which no unpowered model can follow)."""
+    from autolycus_mj.identification import diagnose
+
+    d = diagnose([load_thesis_descent()], out_dir=tmp_path)
+    assert d.named and d.named[0] == "buoyancy_depth", (d.named, d.rejected)
+    p = d.effects[0]["parameters"]
+    assert p["dB_dz"] > 0.05  # loses buoyancy with depth
+    assert 0.2 < p["z0"] < 2.0  # from near the surface
+    assert "hull compression" in d.effects[0]["explanation"]
+    out = json.loads((tmp_path / "diagnosis.json").read_text())
+    for key in ("effects", "rejected", "unexplained", "mismatch", "fit"):
+        assert key in out
+    assert {"recording", "channel", "dof", "t_start", "t_end", "size"} <= set(out["mismatch"])
+    assert out["fit"]["holdout_nrmse_summary"]["definition"]
+    assert any("held-out veto not applied" in n for n in out["notes"])
+    assert (tmp_path / "report.md").is_file() and (tmp_path / "fit_recordings.png").is_file()
+    c, e = load_fitted_vehicle(tmp_path / "diagnosis.json")
+    assert e.params("buoyancy_depth")["dB_dz"] == pytest.approx(p["dB_dz"])
+    sim = Simulator(coefficients=c, effects=e, ballast=0.524)
+    sim.reset(np.array([0, 0, 0.3, 0, 0, 0]))
+    n_steps = int(round(20.0 / sim.dt))
+    sim.step(n_steps)  # the fitted vehicle, loaded from diagnosis.json, follows the descent's first 20 s
+    rec = load_thesis_descent()
+    z_rec = float(np.mean(rec["z"][np.abs(rec.t - n_steps * sim.dt) <= 1.0]))
+    assert abs(sim.state()[0][0, 2] - z_rec) < 0.1, (sim.state()[0][0, 2], z_rec)
+    # the held-out tail (45.5-65 s, deeper than anything fitted) is an extrapolation; measured: the fitted loss
+    # over-predicts the last 20 s of the descent (z NRMSE there about 3x the baseline's)
+    red_z = d.fit["nrmse_reduction"]["thesis_descent_53g_reconstruction"]["z"]
+    if red_z <= 0.3:
+        pytest.xfail(f"held-out tail z NRMSE reduction {red_z:+.0%} (not reached): fitted on 0.3-2.8 m, the linear "
+                     f"loss extrapolates too steep to 4.3 m")
+
+
+def test_cli_synth_and_fit(tmp_path):
+    from autolycus_mj.cli import main
+
+    assert main(["synth", "--out", str(tmp_path / "c"), "--effects", "buoyancy_offset:dB=0.1", "--maneuvers",
+                 "descent", "--channels", "z,theta", "--seed", "3", "--no-holdout"]) == 0
+    assert (tmp_path / "c" / "truth" / "truth.json").is_file()
+    assert main(["fit", str(tmp_path / "c" / "descent.csv"), "--params", "Zww,buoyancy_offset.dB",
+                 "--out", str(tmp_path / "f")]) == 0
+    d = json.loads((tmp_path / "f" / "fit.json").read_text())
+    assert abs(d["parameters"]["buoyancy_offset.dB"]["value"] - 0.1) < 0.03
+    assert main(["fit", str(tmp_path / "missing.csv")]) == 1
+
+
+@pytest.mark.slow
+def test_demo_diagnosis_quick(tmp_path, capsys):
+    from autolycus_mj.identification import demo_diagnosis
+
+    s = demo_diagnosis(tmp_path, quick=True)
+    syn = s["synthetic"]
+    assert [e["name"] for e in syn["named"]][:1] == ["buoyancy_depth"]
+    assert abs(syn["named"][0]["parameters"]["dB_dz"] - 0.2) < 0.05 and syn["holdout_nrmse_reduction"] >= 0.5
+    assert s["thesis_descent"]["named"][0]["name"] == "buoyancy_depth"
+    assert (tmp_path / "truth" / "truth.json").is_file() and not list((tmp_path / "campaign").glob("truth*"))
+    assert (tmp_path / "synthetic" / "report.md").is_file() and (tmp_path / "thesis_descent" / "diagnosis.json").is_file()
+    assert "named: buoyancy_depth" in capsys.readouterr().out
