@@ -1,1 +1,11 @@
-"""PPO training and evaluation (installed as ``autolycus_mj.training``)."""
+"""PPO training and evaluation (installed as ``autolycus_mj.training``).
+
+- :mod:`.config`: hyperparameters keyed by env id (``hyperparams.toml``), validated with clear errors;
+- :mod:`.train`: PPO (stable-baselines3) on the batched vector env, VecNormalize, held-out evaluation,
+  checkpoints; the ``autolycus-mj train`` command is in :mod:`.cli`;
+- :mod:`.policies`: ``load_policy(name, env_id)`` for the shipped PPO policies (``policies/``), saved runs and
+  the classical controllers; importing it registers ``"ppo"`` in ``autolycus_mj.envs.controllers``;
+- :mod:`.evaluation`: controller comparison (``autolycus-mj compare``): table, JSON, plot.
+
+This package imports nothing heavy: torch and stable-baselines3 load only when a model is trained or loaded.
+"""

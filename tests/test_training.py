@@ -1,0 +1,422 @@
+"""PPO training (issue #4): config validation, a smoke training run with a learning signal, reloading,
+interrupt checkpoints, the shipped policies and the comparison outputs.
+
+The smoke run trains on the depth task with a short horizon (fixed seed) for a few thousand steps; timing goals
+live in bench/bench_training.py, not here.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("stable_baselines3")
+pytest.importorskip("torch")
+
+import gymnasium  # noqa: E402
+
+import autolycus_mj.envs  # noqa: E402, F401
+from autolycus_mj.training import config as tconfig  # noqa: E402
+from autolycus_mj.training.config import ConfigError, TrainConfig, check_env_id, resolve_config  # noqa: E402
+
+DEPTH, HEADING = "Autolycus-Depth-v0", "Autolycus-Heading-v0"
+
+# Smoke run: 16 vehicles, 10 s episodes, randomised vehicles, a few thousand steps. The reward is cut down to the
+# speed-tracking term (commanded speed U(0, 0.25) m/s, zero with probability 0.25): depth changes too slowly
+# for a 10 s episode to show learning reliably, while holding a commanded speed is learnt in a few thousand
+# steps (measured: held-out return about -8 against -16 for random and zero thrust, seeds 7 and 8).
+SMOKE_ENV = {
+    "randomize": True,
+    "max_episode_steps": 100,
+    "max_depth_change": 1.5,
+    "alive_reward": 0.0,
+    "speed_weight": 2.0,
+    "effort_weight": 0.0,
+    "attitude_weight": 0.0,
+    "depth_weight": 0.0,
+    "precision_weight": 0.0,
+}
+SMOKE = {
+    "n_envs": 16,
+    "n_steps": 100,
+    "batch_size": 400,
+    "n_epochs": 10,
+    "gamma": 0.95,
+    "learning_rate": 3e-3,
+    "lr_schedule": "constant",
+    "total_timesteps": 9_600,
+    "eval_freq": 0,
+    "checkpoint_freq": 3_200,
+    "eval_episodes": 16,
+    "seed": 7,
+    "policy_kwargs": {"net_arch": [32, 32], "log_std_init": -1.0},
+    "env_kwargs": SMOKE_ENV,
+}
+VAL_SEEDS = [tconfig.EVAL_SEED_BASE + k for k in range(16)]
+
+
+def write_toml(path: Path, text: str) -> Path:
+    path.write_text(text)
+    return path
+
+
+# ---------------------------------------------------------------------------------------------- config
+
+
+def test_packaged_hyperparams_resolve_for_both_tasks() -> None:
+    for env_id in (DEPTH, HEADING):
+        cfg = resolve_config(env_id)
+        assert cfg.env_id == env_id
+        assert cfg.env_kwargs.get("randomize") is True
+        assert cfg.batch_size <= cfg.n_envs * cfg.n_steps
+        assert cfg.sources[1] == f"hyperparams.toml [{env_id}]"
+        assert TrainConfig.from_dict(cfg.to_dict()) == cfg
+
+
+def test_unknown_key_names_key_value_and_suggestion(tmp_path: Path) -> None:
+    f = write_toml(tmp_path / "c.toml", '["Autolycus-Depth-v0"]\nn_step = 32\n')
+    with pytest.raises(ConfigError, match=r"unknown key 'n_step' \(value 32\); did you mean 'n_steps'\?"):
+        resolve_config(DEPTH, f)
+    f = write_toml(tmp_path / "d.toml", '["Autolycus-Depth-v0"]\npolicy_kwargs = { net_arc = [8] }\n')
+    with pytest.raises(ConfigError, match=r"'policy_kwargs.net_arc'.*did you mean 'net_arch'"):
+        resolve_config(DEPTH, f)
+
+
+@pytest.mark.parametrize(
+    ("text", "pattern"),
+    [
+        ("gamma = 1.5", r"key 'gamma' = 1.5: must be a number in \(0, 1\]"),
+        ("n_envs = 0", r"key 'n_envs' = 0: must be an integer >= 1"),
+        ("n_steps = 2.5", r"key 'n_steps' = 2.5"),
+        ("batch_size = 100000", r"key 'batch_size' = 100000: must be at most n_envs \* n_steps"),
+        ('lr_schedule = "linaer"', r"key 'lr_schedule' = 'linaer'.*did you mean 'linear'"),
+        ("learning_rate = -1e-3", r"key 'learning_rate' = -0.001"),
+        ("seed = 5000000", r"key 'seed' = 5000000: .*reserved"),
+        ("normalize = { norm_obs = 1 }", r"'normalize.norm_obs' = 1: must be true or false"),
+        ('policy_kwargs = { activation_fn = "tahn" }', r"'policy_kwargs.activation_fn' = 'tahn'.*did you mean 'tanh'"),
+        ("policy_kwargs = { net_arch = [64, -1] }", r"'policy_kwargs.net_arch' = \[64, -1\]"),
+        ("env_kwargs = 3", r"key 'env_kwargs' = 3"),
+    ],
+)
+def test_bad_values_raise_clear_errors(tmp_path: Path, text: str, pattern: str) -> None:
+    f = write_toml(tmp_path / "c.toml", f'["Autolycus-Depth-v0"]\n{text}\n')
+    with pytest.raises(ConfigError, match=pattern) as exc:
+        resolve_config(DEPTH, f)
+    assert str(f) in str(exc.value)  # the message says where the value came from
+
+
+def test_overrides_are_validated_too() -> None:
+    with pytest.raises(ConfigError, match=r"key 'total_timesteps' = 0"):
+        resolve_config(DEPTH, overrides={"total_timesteps": 0})
+    cfg = resolve_config(DEPTH, overrides={"total_timesteps": 1234, "seed": None})
+    assert cfg.total_timesteps == 1234 and "overrides" in cfg.sources[-1]
+
+
+def test_unknown_env_id_suggests_closest() -> None:
+    with pytest.raises(ConfigError, match=r"unknown env id 'Autolycus-Dpth-v0'; did you mean 'Autolycus-Depth-v0'"):
+        check_env_id("Autolycus-Dpth-v0")
+    with pytest.raises(ConfigError, match=r"did you mean 'Autolycus-Heading-v0'"):
+        resolve_config("Autolycus-Headng-v0")
+
+
+def test_config_file_errors(tmp_path: Path) -> None:
+    with pytest.raises(FileNotFoundError, match="config file not found"):
+        resolve_config(DEPTH, tmp_path / "missing.toml")
+    f = write_toml(tmp_path / "c.toml", '["Autolycus-Heading-v0"]\nn_steps = 32\n')
+    with pytest.raises(ConfigError, match=r"no table for env id 'Autolycus-Depth-v0'"):
+        resolve_config(DEPTH, f)
+    f = write_toml(tmp_path / "e.toml", "n_steps = 32\n")
+    with pytest.raises(ConfigError, match=r"top-level key 'n_steps' = 32 is not an env-id table"):
+        resolve_config(DEPTH, f)
+    f = write_toml(tmp_path / "f.toml", "[oops\n")
+    with pytest.raises(ConfigError, match="not valid TOML"):
+        resolve_config(DEPTH, f)
+
+
+def test_user_config_merges_over_packaged(tmp_path: Path) -> None:
+    f = write_toml(tmp_path / "c.toml", '["Autolycus-Depth-v0"]\nn_epochs = 3\nenv_kwargs = { obs_noise = 0.5 }\n')
+    base, cfg = resolve_config(DEPTH), resolve_config(DEPTH, f)
+    assert cfg.n_epochs == 3 and cfg.n_steps == base.n_steps
+    assert cfg.env_kwargs == {**base.env_kwargs, "obs_noise": 0.5}
+
+
+def test_seed_ranges_are_disjoint() -> None:
+    from autolycus_mj.envs.metrics import DEFAULT_EVAL_SEED
+
+    assert tconfig.TEST_SEED_BASE == DEFAULT_EVAL_SEED  # compare and `autolycus-mj evaluate` use the same seeds
+    assert tconfig.MAX_TRAIN_SEED <= tconfig.TEST_SEED_BASE < tconfig.EVAL_SEED_BASE
+    cfg = resolve_config(DEPTH)
+    with pytest.raises(ConfigError, match="seed"):
+        cfg.with_overrides(seed=tconfig.MAX_TRAIN_SEED - cfg.n_envs + 1)  # its last vehicle would be a test seed
+
+
+# ------------------------------------------------------------------------------------------ smoke run
+
+
+@pytest.fixture(scope="module")
+def smoke_run(tmp_path_factory: pytest.TempPathFactory):
+    from autolycus_mj.training.train import train
+
+    cfg = resolve_config(DEPTH, overrides=SMOKE)
+    out = tmp_path_factory.mktemp("runs") / "smoke"
+    return train(cfg, out, progress=False, verbose=0)
+
+
+def _returns(predictor, seeds=VAL_SEEDS) -> np.ndarray:
+    from autolycus_mj.training.train import episode_returns
+
+    return episode_returns(lambda o: predictor.predict(o)[0], DEPTH, seeds, SMOKE_ENV)
+
+
+def test_smoke_training_learns(smoke_run) -> None:
+    """Held-out return after a few thousand steps beats a random policy and the untrained network."""
+    import torch
+    from stable_baselines3.common.policies import ActorCriticPolicy
+
+    from autolycus_mj.envs.controllers import RandomPolicy
+    from autolycus_mj.training.policies import PPOPredictor
+
+    trained = _returns(PPOPredictor.from_model(smoke_run.model, smoke_run.vecnormalize, env_id=DEPTH))
+    random = _returns(RandomPolicy(seed=0))
+    torch.manual_seed(0)
+    model = smoke_run.model
+    fresh = ActorCriticPolicy(model.observation_space, model.action_space, lambda _: 0.0, net_arch=[32, 32])
+    stats = PPOPredictor.from_model(model, smoke_run.vecnormalize, env_id=DEPTH).stats()
+    untrained = _returns(PPOPredictor(fresh, env_id=DEPTH, **stats))
+    assert trained.mean() > random.mean() + 0.2 * abs(random.mean())
+    assert trained.mean() > untrained.mean() + 0.2 * abs(untrained.mean())
+
+
+def test_run_directory_contents(smoke_run) -> None:
+    run = smoke_run.run_dir
+    for name in ("config.json", "model.zip", "vecnormalize.pkl", "metadata.json", "checkpoints/last.zip"):
+        assert (run / name).is_file(), name
+    meta = json.loads((run / "metadata.json").read_text())
+    assert meta["env_id"] == DEPTH and meta["seed"] == 7 and meta["status"] == "completed"
+    assert meta["timesteps"] >= SMOKE["total_timesteps"]
+    assert meta["wall_time_s"] > 0
+    assert meta["observation_space"]["shape"] == [15] and meta["action_space"]["shape"] == [4]
+    assert {"stable-baselines3", "torch", "gymnasium", "mujoco"} <= set(meta["versions"])
+    cfg = TrainConfig.from_dict(json.loads((run / "config.json").read_text()))
+    assert cfg.seed == 7 and cfg.env_kwargs == SMOKE_ENV
+
+
+def test_saved_model_reloads_and_acts_deterministically(smoke_run) -> None:
+    from autolycus_mj.training.policies import PPOPredictor, load_policy
+
+    env = gymnasium.make(DEPTH, randomize=True)
+    obs = np.stack([env.reset(seed=tconfig.EVAL_SEED_BASE + k)[0] for k in range(8)])
+    loaded = load_policy(str(smoke_run.run_dir), DEPTH)
+    a1, _ = loaded.predict(obs)
+    a2, _ = loaded.predict(obs)
+    mem, _ = PPOPredictor.from_model(smoke_run.model, smoke_run.vecnormalize, env_id=DEPTH).predict(obs)
+    np.testing.assert_array_equal(a1, a2)
+    np.testing.assert_allclose(a1, mem, rtol=0, atol=1e-6)
+    single, _ = loaded.predict(obs[0])
+    assert single.shape == (4,)
+    np.testing.assert_allclose(single, a1[0], atol=1e-6)
+    # the same through model.zip, and through the env id stored in the run (no env_id given)
+    np.testing.assert_array_equal(load_policy(str(smoke_run.run_dir / "model.zip")).predict(obs)[0], a1)
+    # normalisation matters: the raw-obs policy would act differently
+    raw, _ = smoke_run.model.predict(obs, deterministic=True)
+    assert not np.allclose(raw, a1)
+
+
+def test_model_for_the_other_task_is_refused(smoke_run, tmp_path: Path) -> None:
+    import shutil
+
+    from autolycus_mj.training.policies import PolicyLoadError, load_policy
+
+    with pytest.raises(PolicyLoadError, match=r"trained for Autolycus-Depth-v0, not Autolycus-Heading-v0"):
+        load_policy(str(smoke_run.run_dir), HEADING)
+    # metadata claiming the other task: the space check catches it
+    fake = tmp_path / "fake"
+    shutil.copytree(smoke_run.run_dir, fake)
+    meta = json.loads((fake / "metadata.json").read_text())
+    meta["env_id"] = HEADING
+    (fake / "metadata.json").write_text(json.dumps(meta))
+    with pytest.raises(PolicyLoadError, match=r"does not fit Autolycus-Heading-v0: observation shape \(15,\)"):
+        load_policy(str(fake))
+
+
+def test_missing_model_files_raise(tmp_path: Path, smoke_run) -> None:
+    import shutil
+
+    from autolycus_mj.training.policies import PolicyLoadError, load_policy
+
+    with pytest.raises(FileNotFoundError, match="no model at"):
+        load_policy(str(tmp_path / "nope.zip"), DEPTH)
+    run = tmp_path / "run"
+    shutil.copytree(smoke_run.run_dir, run)
+    (run / "model.zip").unlink()
+    with pytest.raises(FileNotFoundError, match="model file not found"):
+        load_policy(str(run), DEPTH)
+    bad = tmp_path / "bad.zip"
+    bad.write_bytes(b"not a zip")
+    with pytest.raises(PolicyLoadError, match="cannot load a PPO model"):
+        load_policy(str(bad), DEPTH)
+    with pytest.raises(PolicyLoadError, match=r"unknown policy 'pdi'; did you mean 'pid'"):
+        load_policy("pdi", DEPTH)
+
+
+def test_interrupt_saves_a_loadable_checkpoint(tmp_path: Path) -> None:
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    from autolycus_mj.training.policies import load_policy
+    from autolycus_mj.training.train import train
+
+    class InterruptAfter(BaseCallback):
+        def __init__(self, steps: int) -> None:
+            super().__init__()
+            self.steps = steps
+
+        def _on_step(self) -> bool:
+            if self.num_timesteps >= self.steps:
+                raise KeyboardInterrupt
+            return True
+
+    cfg = resolve_config(DEPTH, overrides={**SMOKE, "n_envs": 8, "n_steps": 50, "batch_size": 200,
+                                           "total_timesteps": 100_000, "checkpoint_freq": 0})
+    out = tmp_path / "interrupted"
+    with pytest.raises(KeyboardInterrupt):
+        train(cfg, out, progress=False, verbose=0, callbacks=[InterruptAfter(1_000)])
+    ck = out / "checkpoints" / "last.zip"
+    assert ck.is_file() and (out / "checkpoints" / "last_vecnormalize.pkl").is_file()
+    meta = json.loads((out / "metadata.json").read_text())
+    assert meta["status"] == "interrupted" and 1_000 <= meta["timesteps"] < 2_000
+    pol = load_policy(str(ck), DEPTH)
+    obs = gymnasium.make(DEPTH).reset(seed=1)[0]
+    a, _ = pol.predict(obs)
+    assert a.shape == (4,) and np.all(np.abs(a) <= 1)
+    np.testing.assert_array_equal(load_policy(str(out), DEPTH).predict(obs)[0], a)
+
+
+def test_periodic_checkpoint_written_during_training(smoke_run) -> None:
+    from autolycus_mj.training.policies import load_policy
+
+    # checkpoint_freq = 3200 in the smoke run: last.zip is rewritten during training (and equals the final
+    # model here, since the run ends on a checkpoint boundary)
+    pol = load_policy(str(smoke_run.run_dir / "checkpoints" / "last.zip"), DEPTH)
+    obs = gymnasium.make(DEPTH).reset(seed=3)[0]
+    assert np.all(np.isfinite(pol.predict(obs)[0]))
+
+
+# --------------------------------------------------------------------------------------- shipped policies
+
+
+@pytest.mark.parametrize("env_id", [DEPTH, HEADING])
+def test_shipped_policies_load_and_act_in_bounds(env_id: str) -> None:
+    from autolycus_mj.envs.controllers import get_policy
+    from autolycus_mj.training.policies import SHIPPED, SHIPPED_DIR, load_policy
+
+    pol = load_policy("ppo", env_id)
+    venv = gymnasium.make_vec(env_id, num_envs=16, randomize=True)
+    obs, _ = venv.reset(seed=tconfig.TEST_SEED_BASE)
+    for _ in range(20):
+        a, _ = pol.predict(obs)
+        assert a.shape == (16, 4) and a.dtype == np.float32
+        assert np.all(a >= -1) and np.all(a <= 1)
+        obs, *_ = venv.step(a)
+    assert pol.obs_mean is not None  # normalisation statistics shipped and applied
+    assert (SHIPPED_DIR / f"{SHIPPED[env_id]}_ppo.zip").stat().st_size < 400_000
+    # registered in the envs registry for `autolycus-mj evaluate --policy ppo`
+    np.testing.assert_array_equal(get_policy("ppo", env_id).predict(obs)[0], pol.predict(obs)[0])
+
+
+def test_shipped_policy_refuses_other_task() -> None:
+    from autolycus_mj.training.policies import SHIPPED_DIR, PolicyLoadError, load_policy
+
+    with pytest.raises(PolicyLoadError, match="trained for Autolycus-Depth-v0, not Autolycus-Heading-v0"):
+        load_policy(str(SHIPPED_DIR / "depth_ppo.zip"), HEADING)
+
+
+def test_classical_names_delegate_to_envs_controllers() -> None:
+    from autolycus_mj.envs.controllers import PIDDepth, PIDHeading, ThesisDepthControl
+    from autolycus_mj.training.policies import load_policy
+
+    assert isinstance(load_policy("pid", DEPTH), PIDDepth)
+    assert isinstance(load_policy("pid", HEADING), PIDHeading)
+    assert isinstance(load_policy("thesis", DEPTH), ThesisDepthControl)
+    a, _ = load_policy("random", DEPTH).predict(np.zeros((3, 15), np.float32))
+    assert a.shape == (3, 4)
+
+
+# ------------------------------------------------------------------------------------------ evaluation
+
+
+def test_batched_evaluator_matches_envs_metrics() -> None:
+    from autolycus_mj.envs.controllers import get_policy
+    from autolycus_mj.envs.metrics import evaluate_policy
+    from autolycus_mj.training.evaluation import BatchedEvaluator
+
+    seeds = [tconfig.TEST_SEED_BASE + k for k in range(3)]
+    kw = {"randomize": True, "max_episode_steps": 150}
+    ev = BatchedEvaluator(HEADING, seeds, kw)
+    ours = ev.run(get_policy("pid", HEADING))
+    again = ev.run(get_policy("pid", HEADING))  # the env is reused: same episodes again
+    ref = evaluate_policy(HEADING, get_policy("pid", HEADING), seeds=seeds, env_kwargs=kw, record=0)
+    for a, b, c in zip(ours, again, ref, strict=True):
+        for k in ("rms_error", "effort", "overshoot", "rms_pitch", "return", "length"):
+            assert a[k] == pytest.approx(c[k], rel=1e-12) and b[k] == a[k], k
+
+
+def test_compare_table_json_and_plot(tmp_path: Path) -> None:
+    from autolycus_mj.cli import main
+
+    js, png = tmp_path / "cmp.json", tmp_path / "cmp.png"
+    rc = main(["compare", "--env", DEPTH, "--policies", "ppo", "pid", "thesis", "--episodes", "3",
+               "--json", str(js), "--plot", str(png)])
+    assert rc == 0
+    data = json.loads(js.read_text())
+    assert list(data["policies"]) == ["ppo", "pid", "thesis"]
+    for name, r in data["policies"].items():
+        assert len(r["per_episode"]) == 3, name
+        assert [e["seed"] for e in r["per_episode"]] == [tconfig.TEST_SEED_BASE + k for k in range(3)]
+        assert r["summary"]["rms_error"]["mean"] > 0
+        assert len(r["example"]["t"]) == len(r["example"]["error"])
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # no temporary files left
+
+
+def test_format_table_lists_metrics() -> None:
+    from autolycus_mj.training.evaluation import compare, format_table
+
+    res = compare(DEPTH, ["pid"], 2, env_kwargs={"randomize": True, "max_episode_steps": 50})
+    table = format_table(res)
+    for header in ("RMS error (m)", "settling (s)", "overshoot (m)", "RMS pitch (deg)", "effort (N s)"):
+        assert header in table
+    assert table.splitlines()[-1].startswith("pid")
+    assert math.isfinite(res["policies"]["pid"]["summary"]["effort"]["mean"])
+
+
+# ------------------------------------------------------------------------------------------------- CLI
+
+
+def test_cli_train_reports_config_errors(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    from autolycus_mj.cli import main
+
+    assert main(["train", "--env", "Autolycus-Dpth-v0", "--out", str(tmp_path / "r")]) == 1
+    assert "did you mean 'Autolycus-Depth-v0'" in capsys.readouterr().err
+    f = write_toml(tmp_path / "c.toml", '["Autolycus-Depth-v0"]\nclip_rnage = 0.1\n')
+    assert main(["train", "--env", DEPTH, "--config", str(f), "--out", str(tmp_path / "r")]) == 1
+    assert "did you mean 'clip_range'" in capsys.readouterr().err
+    assert not (tmp_path / "r").exists()
+
+
+def test_cli_train_smoke(tmp_path: Path) -> None:
+    from autolycus_mj.cli import main
+
+    f = tmp_path / "smoke.toml"
+    env = ", ".join(f"{k} = {json.dumps(v)}" for k, v in SMOKE_ENV.items())
+    f.write_text(f'["Autolycus-Depth-v0"]\nn_envs = 8\nn_steps = 50\nbatch_size = 200\nn_epochs = 1\n'
+                 f"eval_freq = 0\nenv_kwargs = {{ {env} }}\n")
+    out = tmp_path / "run"
+    assert main(["train", "--env", DEPTH, "--config", str(f), "--timesteps", "400", "--seed", "3",
+                 "--out", str(out), "--no-progress", "--export", str(tmp_path / "exported")]) == 0
+    assert json.loads((out / "metadata.json").read_text())["seed"] == 3
+    side = json.loads((tmp_path / "exported.json").read_text())
+    assert side["env_id"] == DEPTH and len(side["obs_normalization"]["obs_mean"]) == 15

@@ -1,0 +1,95 @@
+"""``autolycus-mj train`` and ``autolycus-mj compare`` (registered by ``autolycus_mj.cli``; imports stay cheap)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+__all__ = ["register"]
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser(
+        "train",
+        help="train a PPO controller on an Autolycus task",
+        description="Train PPO (stable-baselines3) on the batched vector env. Hyperparameters come from "
+        "training/hyperparams.toml (table per env id), then --config FILE, then the flags below. The run "
+        "directory gets config.json, model.zip, vecnormalize.pkl, metadata.json and checkpoints/; Ctrl-C saves "
+        "the model and a checkpoint before exiting.",
+    )
+    p.add_argument("--env", required=True, help="env id, e.g. Autolycus-Depth-v0 or Autolycus-Heading-v0")
+    p.add_argument("--config", type=Path, help="TOML file with a table for the env id (merged over the defaults)")
+    p.add_argument("--timesteps", type=int, help="total timesteps (overrides the config)")
+    p.add_argument("--seed", type=int, help="training seed (default: drawn, printed and stored)")
+    p.add_argument("--n-envs", type=int, help="vehicles simulated side by side (overrides the config)")
+    p.add_argument("--out", type=Path, help="run directory (default: runs/<env id>-<date>-<time>)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--export", type=Path, help="also export the trained policy as FILE.zip + FILE.json")
+    p.add_argument("--debug", action="store_true", help="show tracebacks")
+    p.set_defaults(func=_train)
+
+    c = subparsers.add_parser(
+        "compare",
+        help="compare controllers (ppo, pid, thesis, run paths) on held-out episodes",
+        description="Run every policy on the same held-out randomised episodes (seeds never used in training), "
+        "print a table of tracking metrics, and optionally write JSON and a plot (atomically).",
+    )
+    c.add_argument("--env", required=True, help="env id")
+    c.add_argument("--policies", nargs="+", default=["ppo", "pid", "thesis"],
+                   help="policy names (ppo, pid, thesis, thesis-bangbang, random) or run paths")
+    c.add_argument("--episodes", type=int, default=100, help="held-out episodes per policy (default 100)")
+    c.add_argument("--seed-base", type=int, help="first episode seed (default: the test range, see config.py)")
+    c.add_argument("--no-randomize", action="store_true", help="nominal vehicle instead of randomised ones")
+    c.add_argument("--json", type=Path, help="write the results as JSON")
+    c.add_argument("--plot", type=Path, help="write a PNG: error distribution per policy + one example episode")
+    c.add_argument("--debug", action="store_true", help="show tracebacks")
+    c.set_defaults(func=_compare)
+
+
+def _train(args: argparse.Namespace) -> int:
+    from .config import resolve_config
+
+    cfg = resolve_config(
+        args.env, args.config, {"total_timesteps": args.timesteps, "seed": args.seed, "n_envs": args.n_envs}
+    )
+    out = args.out or Path("runs") / f"{args.env.lower().replace('/', '-')}-{time.strftime('%Y%m%d-%H%M%S')}"
+    from .train import train
+
+    try:
+        result = train(cfg, out, progress=not args.no_progress)
+    except KeyboardInterrupt:
+        print(f"interrupted: model, statistics and checkpoint saved in {out}", file=sys.stderr)
+        return 130
+    final = result.metadata["eval"].get("final")
+    if final:
+        skip = ("wall_time_s", "eval_time_s")
+        items = [f"{k}={v:.4g}" for k, v in final.items() if isinstance(v, float) and k not in skip]
+        print(f"held-out evaluation ({final.get('episodes')} validation episodes): " + ", ".join(items))
+    if args.export:
+        from .policies import export_policy
+
+        export_policy(out, args.export, cfg.env_id)
+        print(f"exported {Path(args.export).with_suffix('.zip')} (+ .json)")
+    return 0
+
+
+def _compare(args: argparse.Namespace) -> int:
+    from .config import TEST_SEED_BASE, check_env_id
+    from .evaluation import compare, format_table, plot_comparison, write_json
+
+    check_env_id(args.env)
+    if args.episodes < 1:
+        raise ValueError(f"--episodes must be >= 1, got {args.episodes}")
+    env_kwargs = {"randomize": not args.no_randomize}
+    seed_base = TEST_SEED_BASE if args.seed_base is None else args.seed_base
+    results = compare(args.env, args.policies, args.episodes, seed_base=seed_base, env_kwargs=env_kwargs)
+    print(format_table(results))
+    if args.json:
+        write_json(results, args.json)
+        print(f"wrote {args.json}")
+    if args.plot:
+        plot_comparison(results, args.plot)
+        print(f"wrote {args.plot}")
+    return 0

@@ -1,0 +1,454 @@
+"""PPO training on the batched vector env, with observation normalisation, held-out evaluation and checkpoints.
+
+A run directory holds::
+
+    config.json          the resolved TrainConfig (see config.py)
+    model.zip            the SB3 PPO model (final, or at the interrupt)
+    vecnormalize.pkl     the VecNormalize statistics (obs normalisation is applied by policies.load_policy)
+    metadata.json        env id, seed, spaces, versions, wall time, status, evaluation history
+    checkpoints/         last.zip + last_vecnormalize.pkl, rewritten every checkpoint_freq steps
+
+An interrupt (Ctrl-C, or a callback raising KeyboardInterrupt) saves model, statistics and metadata with
+``status = "interrupted"`` (the checkpoint is rewritten too) and re-raises. Every file is written atomically.
+
+Heavy imports (torch, stable-baselines3) happen inside the functions.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import platform
+import secrets
+import sys
+import tempfile
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .config import EVAL_SEED_BASE, MAX_TRAIN_SEED, TrainConfig
+
+__all__ = [
+    "TrainResult",
+    "atomic_write_json",
+    "episode_returns",
+    "make_sb3_vec_env",
+    "space_summary",
+    "train",
+]
+
+MODEL_FILE = "model.zip"
+VECNORM_FILE = "vecnormalize.pkl"
+CONFIG_FILE = "config.json"
+METADATA_FILE = "metadata.json"
+CHECKPOINT_DIR = "checkpoints"
+CHECKPOINT_MODEL = "last.zip"
+CHECKPOINT_VECNORM = "last_vecnormalize.pkl"
+BEST_MODEL = "best.zip"
+BEST_VECNORM = "best_vecnormalize.pkl"
+
+
+@dataclasses.dataclass
+class TrainResult:
+    run_dir: Path
+    model: Any  # stable_baselines3.PPO
+    vecnormalize: Any  # VecNormalize or None
+    metadata: dict[str, Any]
+
+
+# ----------------------------------------------------------------------------------------------------- files
+
+
+def atomic_write_json(path: str | Path, data: Any) -> None:
+    """Write ``data`` as JSON to ``path`` through a temporary file in the same folder and ``os.replace``."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w") as f:
+            json.dump(data, f, indent=2, default=_json_default)
+            f.write("\n")
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def _json_default(o: Any) -> Any:
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, Path):
+        return str(o)
+    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
+
+
+def _atomic_save(save: Callable[[str], None], path: Path) -> None:
+    """Call ``save(tmp)`` then move ``tmp`` onto ``path`` (same suffix, so SB3 does not append '.zip')."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp{path.suffix}")
+    try:
+        save(str(tmp))
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+def _save_model(model: Any, vecnorm: Any, model_path: Path, vecnorm_path: Path) -> None:
+    _atomic_save(model.save, model_path)
+    if vecnorm is not None:
+        _atomic_save(vecnorm.save, vecnorm_path)
+
+
+def space_summary(space: Any) -> dict[str, Any]:
+    """A JSON-able description of a gymnasium space (class, shape, dtype and bounds for a Box)."""
+    d: dict[str, Any] = {"type": type(space).__name__, "shape": list(getattr(space, "shape", None) or [])}
+    if hasattr(space, "dtype") and space.dtype is not None:
+        d["dtype"] = str(space.dtype)
+    if hasattr(space, "low") and hasattr(space, "high"):
+        d["low"] = np.asarray(space.low, dtype=float).tolist()
+        d["high"] = np.asarray(space.high, dtype=float).tolist()
+    return d
+
+
+def _versions() -> dict[str, str]:
+    import importlib.metadata as md
+
+    out = {"python": sys.version.split()[0]}
+    for dist in ("autolycus-mj", "stable-baselines3", "torch", "gymnasium", "mujoco", "numpy"):
+        try:
+            out[dist] = md.version(dist)
+        except md.PackageNotFoundError:
+            out[dist] = "not installed"
+    return out
+
+
+# ------------------------------------------------------------------------------------------------------ envs
+
+
+def _has_vector_entry_point(env_id: str) -> bool:
+    import gymnasium
+
+    return gymnasium.spec(env_id).vector_entry_point is not None
+
+
+def make_gym_vec_env(env_id: str, n_envs: int, env_kwargs: dict[str, Any] | None = None) -> Any:
+    """A Gymnasium VectorEnv: the task's batched vector env when it has one, else a SyncVectorEnv."""
+    import gymnasium
+
+    kwargs = dict(env_kwargs or {})
+    mode = "vector_entry_point" if _has_vector_entry_point(env_id) else "sync"
+    try:
+        return gymnasium.make_vec(env_id, num_envs=n_envs, vectorization_mode=mode, **kwargs)
+    except TypeError as exc:
+        raise ValueError(f"env_kwargs {kwargs!r} rejected by {env_id}: {exc}") from exc
+
+
+_LEAN_CLASS: Any = None
+
+
+def _lean_sb3_class() -> Any:
+    """``envs.vector.SB3VecEnv`` with per-vehicle infos cut to what PPO reads (``terminal_observation`` and
+    ``TimeLimit.truncated``, added by the adapter's ``step_wait``): building the full info dicts of 128
+    vehicles costs several times the physics step."""
+    global _LEAN_CLASS
+    if _LEAN_CLASS is None:
+        from autolycus_mj.envs.vector import SB3VecEnv
+
+        class LeanSB3VecEnv(SB3VecEnv):  # type: ignore[misc, valid-type]
+            def _split(self, info: Any, dones: Any = None, top: Any = None) -> list[dict[str, Any]]:
+                return [{} for _ in range(self.num_envs)]
+
+        _LEAN_CLASS = LeanSB3VecEnv
+    return _LEAN_CLASS
+
+
+def make_sb3_vec_env(
+    env_id: str, n_envs: int, env_kwargs: dict[str, Any] | None = None, seed: int | None = None, lean: bool = True
+) -> Any:
+    """An SB3 VecEnv over ``n_envs`` vehicles: the task's batched vector env through ``envs.vector.SB3VecEnv``
+    (``lean``: infos cut to what PPO needs) when the task has a vector entry point, else SB3's DummyVecEnv
+    (generic Gymnasium envs, for smoke checks). Vehicle i is seeded ``seed + i``."""
+    if _has_vector_entry_point(env_id):
+        from gymnasium.vector import AutoresetMode
+
+        from autolycus_mj.envs.vector import SB3VecEnv
+
+        kwargs = dict(env_kwargs or {})
+        kwargs.setdefault("autoreset_mode", AutoresetMode.SAME_STEP)
+        cls = _lean_sb3_class() if lean else SB3VecEnv
+        venv = cls(make_gym_vec_env(env_id, n_envs, kwargs))
+    else:
+        from stable_baselines3.common.env_util import make_vec_env
+
+        venv = make_vec_env(env_id, n_envs=n_envs, env_kwargs=dict(env_kwargs or {}))
+    if seed is not None:
+        venv.seed(seed)
+    return venv
+
+
+def episode_returns(
+    predict: Callable[[np.ndarray], np.ndarray],
+    env_id: str,
+    seeds: Sequence[int],
+    env_kwargs: dict[str, Any] | None = None,
+    max_steps: int = 100_000,
+) -> np.ndarray:
+    """Undiscounted return of one episode per seed, all run side by side in one vector env.
+
+    ``predict`` maps a batch of raw observations to a batch of actions. Episode k is reset with ``seeds[k]``;
+    only its first episode counts (steps after its end are masked).
+    """
+    venv = make_gym_vec_env(env_id, len(seeds), env_kwargs)
+    try:
+        obs, _ = venv.reset(seed=[int(s) for s in seeds])
+        total = np.zeros(len(seeds))
+        alive = np.ones(len(seeds), dtype=bool)
+        for _ in range(max_steps):
+            action = np.asarray(predict(obs))
+            obs, reward, terminated, truncated, _ = venv.step(action)
+            total += np.where(alive, np.asarray(reward, dtype=float), 0.0)
+            alive &= ~(np.asarray(terminated) | np.asarray(truncated))
+            if not alive.any():
+                break
+        return total
+    finally:
+        venv.close()
+
+
+# ------------------------------------------------------------------------------------------------- callbacks
+
+
+def _callbacks() -> Any:
+    """Build the callback classes (SB3 is imported lazily)."""
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class CheckpointEvery(BaseCallback):
+        """Rewrite checkpoints/last.zip (+ statistics) every ``every`` timesteps."""
+
+        def __init__(self, run_dir: Path, every: int) -> None:
+            super().__init__()
+            self.run_dir, self.every, self.next_at = run_dir, every, every
+
+        def _on_step(self) -> bool:
+            if self.every > 0 and self.num_timesteps >= self.next_at:
+                self.next_at += self.every
+                save_checkpoint(self.model, self.run_dir)
+            return True
+
+    class BatchedEval(BaseCallback):
+        """Every ``every`` timesteps, run ``n`` held-out episodes (seeds EVAL_SEED_BASE + k) side by side with the
+        current deterministic policy; keep the history and the best model; optionally stop training early."""
+
+        def __init__(
+            self,
+            cfg: TrainConfig,
+            run_dir: Path,
+            t0: float,
+            evaluate: Callable[[Any], dict[str, Any]],
+            stop_condition: Callable[[dict[str, Any]], bool] | None,
+            verbose: int,
+        ) -> None:
+            super().__init__()
+            self.cfg, self.run_dir, self.t0 = cfg, run_dir, t0
+            self.evaluate_fn, self.stop_condition, self.verbose_level = evaluate, stop_condition, verbose
+            self.next_at = cfg.eval_freq
+            self.history: list[dict[str, Any]] = []
+            self.best: dict[str, Any] | None = None
+            self.stopped_early = False
+
+        def run_eval(self) -> dict[str, Any]:
+            t = time.perf_counter()
+            # wall_time_s: training wall time when this evaluation starts (earlier evaluations included)
+            head = {"timesteps": int(self.num_timesteps), "wall_time_s": round(t - self.t0, 3)}
+            res = head | self.evaluate_fn(self.model)
+            res["eval_time_s"] = round(time.perf_counter() - t, 3)
+            self.history.append(res)
+            if self.best is None or res["mean_return"] > self.best["mean_return"]:
+                self.best = res
+                vn = self.model.get_vec_normalize_env()
+                ck = self.run_dir / CHECKPOINT_DIR
+                _save_model(self.model, vn, ck / BEST_MODEL, ck / BEST_VECNORM)
+            if self.verbose_level:
+                extra = "".join(
+                    f" {k}={v:.4g}" for k, v in res.items() if k not in ("timesteps", "mean_return") and _is_float(v)
+                )
+                print(f"[eval] t={res['timesteps']} mean_return={res['mean_return']:.4g}{extra}", flush=True)
+            return res
+
+        def _on_step(self) -> bool:
+            if self.cfg.eval_freq > 0 and self.num_timesteps >= self.next_at:
+                self.next_at += self.cfg.eval_freq
+                res = self.run_eval()
+                if self.stop_condition is not None and self.stop_condition(res):
+                    self.stopped_early = True
+                    return False
+            return True
+
+    return CheckpointEvery, BatchedEval
+
+
+def _is_float(v: Any) -> bool:
+    return isinstance(v, float | np.floating)
+
+
+def save_checkpoint(model: Any, run_dir: Path) -> None:
+    ck = run_dir / CHECKPOINT_DIR
+    _save_model(model, model.get_vec_normalize_env(), ck / CHECKPOINT_MODEL, ck / CHECKPOINT_VECNORM)
+
+
+# ------------------------------------------------------------------------------------------------------ train
+
+
+def _linear(start: float) -> Callable[[float], float]:
+    def schedule(progress_remaining: float) -> float:
+        return start * progress_remaining
+
+    return schedule
+
+
+def default_evaluator(cfg: TrainConfig, seeds: Sequence[int]) -> Callable[[Any], dict[str, Any]]:
+    """Returns ``evaluate(model) -> dict`` on one episode per seed: for the Autolycus tasks the tracking metrics
+    (``evaluation.BatchedEvaluator``, env built once), else the mean/std return."""
+    from .policies import PPOPredictor
+
+    env_kwargs = {**cfg.env_kwargs, **cfg.eval_env_kwargs}
+    runner: list[Any] = []  # built at the first evaluation
+
+    def evaluate(model: Any) -> dict[str, Any]:
+        predictor = PPOPredictor.from_model(model, model.get_vec_normalize_env(), env_id=cfg.env_id)
+        if cfg.env_id.startswith("Autolycus"):
+            if not runner:
+                from .evaluation import BatchedEvaluator
+
+                runner.append(BatchedEvaluator(cfg.env_id, seeds, env_kwargs))
+            return runner[0].summary(predictor)
+        ret = episode_returns(lambda o: predictor.predict(o)[0], cfg.env_id, seeds, env_kwargs)
+        return {"mean_return": float(ret.mean()), "std_return": float(ret.std()), "episodes": len(seeds)}
+
+    return evaluate
+
+
+def train(
+    cfg: TrainConfig,
+    out_dir: str | Path,
+    *,
+    progress: bool = True,
+    verbose: int = 1,
+    callbacks: Sequence[Any] = (),
+    stop_condition: Callable[[dict[str, Any]], bool] | None = None,
+    evaluator: Callable[[Any], dict[str, Any]] | None = None,
+) -> TrainResult:
+    """Train PPO with ``cfg`` into the run directory ``out_dir`` (created; existing run files are replaced).
+
+    Args:
+        cfg: a resolved config (``config.resolve_config``); ``cfg.seed`` None draws a seed (printed, stored).
+        progress: show SB3's progress bar (tqdm/rich).
+        callbacks: extra SB3 callbacks (e.g. one raising KeyboardInterrupt to test interrupts).
+        stop_condition: called with each periodic evaluation result; True stops training (early success).
+        evaluator: ``evaluate(model) -> dict`` with at least ``mean_return``; default: held-out seeds
+            ``EVAL_SEED_BASE + k`` for k < eval_episodes on the task with ``env_kwargs`` + ``eval_env_kwargs``.
+    """
+    import torch
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.callbacks import CallbackList
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    run_dir = Path(out_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    seed = cfg.seed if cfg.seed is not None else secrets.randbelow(MAX_TRAIN_SEED - cfg.n_envs + 1)
+    cfg = dataclasses.replace(cfg, seed=seed)
+    if verbose:
+        print(f"training PPO on {cfg.env_id}: seed {seed}, {cfg.n_envs} vehicles, {cfg.total_timesteps} steps "
+              f"-> {run_dir}", flush=True)
+    atomic_write_json(run_dir / CONFIG_FILE, cfg.to_dict())
+
+    torch.set_num_threads(cfg.torch_threads)
+    t0 = time.perf_counter()  # the training clock: env construction, model set-up, rollouts, updates, evaluations
+    started = time.strftime("%Y-%m-%dT%H:%M:%S%z")
+    venv = make_sb3_vec_env(cfg.env_id, cfg.n_envs, cfg.env_kwargs, seed=seed)
+    norm = cfg.normalize
+    vecnorm = None
+    if norm["norm_obs"] or norm["norm_reward"]:
+        vecnorm = VecNormalize(
+            venv, norm_obs=norm["norm_obs"], norm_reward=norm["norm_reward"], clip_obs=float(norm["clip_obs"]),
+            clip_reward=float(norm["clip_reward"]), gamma=cfg.gamma,
+        )
+        venv = vecnorm
+    pk = dict(cfg.policy_kwargs)
+    act = {"tanh": torch.nn.Tanh, "relu": torch.nn.ReLU, "elu": torch.nn.ELU, "leaky_relu": torch.nn.LeakyReLU}
+    pk["activation_fn"] = act[pk.get("activation_fn", "tanh")]
+    if isinstance(pk.get("net_arch"), dict):
+        pk["net_arch"] = {k: list(v) for k, v in pk["net_arch"].items()}
+    lr = _linear(cfg.learning_rate) if cfg.lr_schedule == "linear" else cfg.learning_rate
+    model = PPO(
+        "MlpPolicy", venv, learning_rate=lr, n_steps=cfg.n_steps, batch_size=cfg.batch_size, n_epochs=cfg.n_epochs,
+        gamma=cfg.gamma, gae_lambda=cfg.gae_lambda, clip_range=cfg.clip_range, ent_coef=cfg.ent_coef,
+        vf_coef=cfg.vf_coef, max_grad_norm=cfg.max_grad_norm, target_kl=cfg.target_kl, policy_kwargs=pk,
+        seed=seed, device="cpu", verbose=0,
+    )
+
+    setup_s = time.perf_counter() - t0
+    checkpoint_cls, eval_cls = _callbacks()
+    if evaluator is None:
+        evaluator = default_evaluator(cfg, [EVAL_SEED_BASE + k for k in range(cfg.eval_episodes)])
+    eval_cb = eval_cls(cfg, run_dir, t0, evaluator, stop_condition, verbose)
+    cbs = [checkpoint_cls(run_dir, cfg.checkpoint_freq), eval_cb, *callbacks]
+    status = "completed"
+    metadata: dict[str, Any] = {}
+    try:
+        model.learn(cfg.total_timesteps, callback=CallbackList(cbs), progress_bar=progress)
+    except KeyboardInterrupt:
+        status = "interrupted"
+        raise
+    except BaseException:
+        status = "failed"
+        raise
+    finally:
+        wall = time.perf_counter() - t0  # includes the set-up and the periodic evaluations
+        try:
+            if status in ("interrupted", "failed"):
+                save_checkpoint(model, run_dir)
+            elif eval_cb.stopped_early:
+                status = "stopped_early"
+            _save_model(model, vecnorm, run_dir / MODEL_FILE, run_dir / VECNORM_FILE)
+            final = None
+            if status in ("completed", "stopped_early") and cfg.eval_freq > 0:
+                last = eval_cb.history[-1] if eval_cb.history else None
+                current = last is not None and last["timesteps"] == int(model.num_timesteps)
+                final = last if (eval_cb.stopped_early or current) else eval_cb.run_eval()
+            metadata = {
+                "env_id": cfg.env_id,
+                "seed": seed,
+                "status": status,
+                "timesteps": int(model.num_timesteps),
+                "total_timesteps": cfg.total_timesteps,
+                "wall_time_s": round(wall, 3),
+                "setup_time_s": round(setup_s, 3),
+                "started_at": started,
+                "finished_at": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+                "algorithm": "PPO",
+                "observation_space": space_summary(model.observation_space),
+                "action_space": space_summary(model.action_space),
+                "normalize": cfg.normalize,
+                "versions": _versions(),
+                "machine": {"platform": platform.platform(), "cpu_count": os.cpu_count(),
+                            "torch_threads": cfg.torch_threads},
+                "eval": {"seeds": f"{EVAL_SEED_BASE} + k, k < {cfg.eval_episodes}", "history": eval_cb.history,
+                         "best": eval_cb.best, "final": final},
+                "files": {"model": MODEL_FILE, "vecnormalize": VECNORM_FILE if vecnorm is not None else None,
+                          "config": CONFIG_FILE, "checkpoint": f"{CHECKPOINT_DIR}/{CHECKPOINT_MODEL}"},
+            }
+            atomic_write_json(run_dir / METADATA_FILE, metadata)
+            if verbose:
+                print(f"{status}: {model.num_timesteps} steps in {wall:.1f} s; run saved to {run_dir}", flush=True)
+        finally:
+            venv.close()
+    return TrainResult(run_dir=run_dir, model=model, vecnormalize=vecnorm, metadata=metadata)
