@@ -48,37 +48,44 @@ def _title(rec: Recording, what: str) -> str:
     return f"{rec.name}: {what}{extra}"
 
 
-def plot_body_velocities(rec: Recording, path: str | Path) -> Path:
-    fig, ax = _figure(3, 2, _title(rec, "body-frame velocities"))
-    for i, (k, label) in enumerate((("u", "surge u (m/s)"), ("v", "sway v (m/s)"), ("w", "heave w (m/s)"))):
-        ax[i, 0].plot(rec.t, rec[k])
-        ax[i, 0].set_ylabel(label)
-    for i, (k, label) in enumerate((("p", "roll rate p (deg/s)"), ("q", "pitch rate q (deg/s)"),
-                                    ("r", "yaw rate r (deg/s)"))):
-        ax[i, 1].plot(rec.t, rec[k] * _DEG)
-        ax[i, 1].set_ylabel(label)
+def _six_panels(
+    rec: Recording,
+    path: str | Path,
+    what: str,
+    left: tuple[tuple[str, str], ...],
+    right: tuple[tuple[str, str], ...],
+    *,
+    invert_bottom_left: bool = False,
+) -> Path:
+    """Three rows by two columns: ``left`` channels in SI, ``right`` channels converted to degrees."""
+    fig, ax = _figure(3, 2, _title(rec, what))
+    for col, (channels, scale) in enumerate(((left, 1.0), (right, _DEG))):
+        for i, (k, label) in enumerate(channels):
+            ax[i, col].plot(rec.t, rec[k] * scale)
+            ax[i, col].set_ylabel(label)
+        ax[2, col].set_xlabel("t (s)")
+    if invert_bottom_left:
+        ax[2, 0].invert_yaxis()  # depth grows downwards
     for a in ax.flat:
         a.grid(True)
-    ax[2, 0].set_xlabel("t (s)")
-    ax[2, 1].set_xlabel("t (s)")
     return save_figure(fig, path)
+
+
+def plot_body_velocities(rec: Recording, path: str | Path) -> Path:
+    return _six_panels(
+        rec, path, "body-frame velocities",
+        (("u", "surge u (m/s)"), ("v", "sway v (m/s)"), ("w", "heave w (m/s)")),
+        (("p", "roll rate p (deg/s)"), ("q", "pitch rate q (deg/s)"), ("r", "yaw rate r (deg/s)")),
+    )
 
 
 def plot_earth(rec: Recording, path: str | Path) -> Path:
-    fig, ax = _figure(3, 2, _title(rec, "earth-frame position and attitude"))
-    for i, (k, label) in enumerate((("x", "x north (m)"), ("y", "y east (m)"), ("z", "z depth (m)"))):
-        ax[i, 0].plot(rec.t, rec[k])
-        ax[i, 0].set_ylabel(label)
-    ax[2, 0].invert_yaxis()
-    for i, (k, label) in enumerate((("phi", "roll phi (deg)"), ("theta", "pitch theta (deg)"),
-                                    ("psi", "yaw psi (deg)"))):
-        ax[i, 1].plot(rec.t, rec[k] * _DEG)
-        ax[i, 1].set_ylabel(label)
-    for a in ax.flat:
-        a.grid(True)
-    ax[2, 0].set_xlabel("t (s)")
-    ax[2, 1].set_xlabel("t (s)")
-    return save_figure(fig, path)
+    return _six_panels(
+        rec, path, "earth-frame position and attitude",
+        (("x", "x north (m)"), ("y", "y east (m)"), ("z", "z depth (m)")),
+        (("phi", "roll phi (deg)"), ("theta", "pitch theta (deg)"), ("psi", "yaw psi (deg)")),
+        invert_bottom_left=True,
+    )
 
 
 def plot_track(rec: Recording, path: str | Path) -> Path:

@@ -151,25 +151,6 @@ def make_gym_vec_env(env_id: str, n_envs: int, env_kwargs: dict[str, Any] | None
         raise ValueError(f"env_kwargs {kwargs!r} rejected by {env_id}: {exc}") from exc
 
 
-_LEAN_CLASS: Any = None
-
-
-def _lean_sb3_class() -> Any:
-    """``envs.vector.SB3VecEnv`` with per-vehicle infos cut to what PPO reads (``terminal_observation`` and
-    ``TimeLimit.truncated``, added by the adapter's ``step_wait``): building the full info dicts of 128
-    vehicles costs several times the physics step."""
-    global _LEAN_CLASS
-    if _LEAN_CLASS is None:
-        from autolycus_mj.envs.vector import SB3VecEnv
-
-        class LeanSB3VecEnv(SB3VecEnv):  # type: ignore[misc, valid-type]
-            def _split(self, info: Any, dones: Any = None, top: Any = None) -> list[dict[str, Any]]:
-                return [{} for _ in range(self.num_envs)]
-
-        _LEAN_CLASS = LeanSB3VecEnv
-    return _LEAN_CLASS
-
-
 def make_sb3_vec_env(
     env_id: str, n_envs: int, env_kwargs: dict[str, Any] | None = None, seed: int | None = None, lean: bool = True
 ) -> Any:
@@ -183,8 +164,9 @@ def make_sb3_vec_env(
 
         kwargs = dict(env_kwargs or {})
         kwargs.setdefault("autoreset_mode", AutoresetMode.SAME_STEP)
-        cls = _lean_sb3_class() if lean else SB3VecEnv
-        venv = cls(make_gym_vec_env(env_id, n_envs, kwargs))
+        # lean: no per-vehicle info entries beyond what the adapter adds for PPO (terminal_observation,
+        # TimeLimit.truncated); building the full info dicts of 128 vehicles costs several physics steps
+        venv = SB3VecEnv(make_gym_vec_env(env_id, n_envs, kwargs), info_keys=() if lean else None)
     else:
         from stable_baselines3.common.env_util import make_vec_env
 
