@@ -7,13 +7,13 @@ vector env; metrics from the true state). Every policy runs on the same seeds, s
 from __future__ import annotations
 
 import math
-import os
-import tempfile
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from autolycus_mj.atomic import atomic_output
 
 from .config import TEST_SEED_BASE
 
@@ -189,11 +189,6 @@ def format_table(results: Mapping[str, Any]) -> str:
     return "\n".join([title, line(headers), line(["-" * w for w in widths]), *(line(r) for r in rows)])
 
 
-def _atomic_target(path: Path) -> tuple[int, str]:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    return tempfile.mkstemp(prefix=f".{path.stem}.", suffix=path.suffix, dir=path.parent)
-
-
 def write_json(results: Mapping[str, Any], path: str | Path) -> None:
     """Write ``results`` as JSON atomically (NaN as null)."""
     from .train import atomic_write_json
@@ -250,14 +245,8 @@ def plot_comparison(results: Mapping[str, Any], path: str | Path) -> None:
     ax1.set_title(f"example episode (seed {first.get('seed', '?')})")
     ax1.legend()
     path = Path(path)
-    fd, tmp = _atomic_target(path)
-    os.close(fd)
     try:
-        fig.savefig(tmp, dpi=110, format=path.suffix.lstrip(".") or "png")
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+        with atomic_output(path) as tmp:
+            fig.savefig(tmp, dpi=110, format=path.suffix.lstrip(".") or "png")
     finally:
         plt.close(fig)

@@ -22,13 +22,14 @@ import os
 import platform
 import secrets
 import sys
-import tempfile
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from autolycus_mj.atomic import atomic_output, atomic_write_text
 
 from .config import EVAL_SEED_BASE, MAX_TRAIN_SEED, TrainConfig
 
@@ -65,18 +66,7 @@ class TrainResult:
 
 def atomic_write_json(path: str | Path, data: Any) -> None:
     """Write ``data`` as JSON to ``path`` through a temporary file in the same folder and ``os.replace``."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as f:
-            json.dump(data, f, indent=2, default=_json_default)
-            f.write("\n")
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    atomic_write_text(path, json.dumps(data, indent=2, default=_json_default) + "\n")
 
 
 def _json_default(o: Any) -> Any:
@@ -91,14 +81,8 @@ def _json_default(o: Any) -> Any:
 
 def _atomic_save(save: Callable[[str], None], path: Path) -> None:
     """Call ``save(tmp)`` then move ``tmp`` onto ``path`` (same suffix, so SB3 does not append '.zip')."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp{path.suffix}")
-    try:
+    with atomic_output(path) as tmp:
         save(str(tmp))
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
 
 
 def _save_model(model: Any, vecnorm: Any, model_path: Path, vecnorm_path: Path) -> None:
