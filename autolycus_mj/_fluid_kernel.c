@@ -85,12 +85,10 @@ static inline void rigid_coriolis(const double *S, const double *nu, double *out
     }
 }
 
-/* One vehicle. tau_out may be NULL. */
-static void vehicle_forces(const double *S, const double *P, const double *qp, const double *qv, const double *th,
-                           double *qfrc, double *nudot, double *tau_out) {
-    /* SNAME rotation from the MuJoCo quaternion (same formula as frames.quat_to_matrix, no normalisation) */
+/* SNAME body-to-earth rotation (row-major) from a free joint's MuJoCo quaternion qp[3..6]: the quaternion
+ * conjugated by the 180-degree rotation about x, (w, x, -y, -z); same formula as frames.quat_to_matrix. */
+static void sname_rotation(const double *qp, double *R) {
     const double qw = qp[3], qx = qp[4], qy = -qp[5], qz = -qp[6];
-    double R[9];
     R[0] = 1 - 2 * (qy * qy + qz * qz);
     R[1] = 2 * (qx * qy - qw * qz);
     R[2] = 2 * (qx * qz + qw * qy);
@@ -100,6 +98,13 @@ static void vehicle_forces(const double *S, const double *P, const double *qp, c
     R[6] = 2 * (qx * qz - qw * qy);
     R[7] = 2 * (qy * qz + qw * qx);
     R[8] = 1 - 2 * (qx * qx + qy * qy);
+}
+
+/* One vehicle. tau_out may be NULL. */
+static void vehicle_forces(const double *S, const double *P, const double *qp, const double *qv, const double *th,
+                           double *qfrc, double *nudot, double *tau_out) {
+    double R[9];
+    sname_rotation(qp, R);
     const double depth = -qp[2];
     const double vw[3] = {qv[0], -qv[1], -qv[2]};
     double nu[6], nr[6], extra[6] = {0, 0, 0, 0, 0, 0};
@@ -210,17 +215,8 @@ void afk_state(int n, const double *qpos, const double *qvel, double *eta, doubl
     for (int k = 0; k < n; k++) {
         const double *qp = qpos + 7 * (size_t)k, *qv = qvel + 6 * (size_t)k;
         double *e = eta + 6 * (size_t)k, *v = nu + 6 * (size_t)k;
-        const double qw = qp[3], qx = qp[4], qy = -qp[5], qz = -qp[6];
         double R[9];
-        R[0] = 1 - 2 * (qy * qy + qz * qz);
-        R[1] = 2 * (qx * qy - qw * qz);
-        R[2] = 2 * (qx * qz + qw * qy);
-        R[3] = 2 * (qx * qy + qw * qz);
-        R[4] = 1 - 2 * (qx * qx + qz * qz);
-        R[5] = 2 * (qy * qz - qw * qx);
-        R[6] = 2 * (qx * qz - qw * qy);
-        R[7] = 2 * (qy * qz + qw * qx);
-        R[8] = 1 - 2 * (qx * qx + qy * qy);
+        sname_rotation(qp, R);
         const double vw[3] = {qv[0], -qv[1], -qv[2]};
         for (int i = 0; i < 3; i++) v[i] = R[i] * vw[0] + R[3 + i] * vw[1] + R[6 + i] * vw[2];
         v[3] = qv[3];
