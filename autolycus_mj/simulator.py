@@ -62,6 +62,8 @@ class Simulator:
         effects: an :class:`Effects` for all vehicles or one per vehicle.
         ballast: W - B in N (positive = heavy); default: the vehicle file's.
         model_path: an alternative MJCF.
+        visuals: keep the MJCF's visual geoms, sites, cameras and sensors (default: for n = 1 only; see
+            :func:`autolycus_mj.model.build_model`). The dynamics are the same either way.
         backend: fluid-force implementation: ``"c"`` (the compiled kernel, :mod:`autolycus_mj.kernel`; raises
             if it is unavailable), ``"numpy"`` (the reference), or ``"auto"`` (C where available).
     """
@@ -77,6 +79,7 @@ class Simulator:
         ballast: float | Sequence[float] | np.ndarray | None = None,
         model_path: str | None = None,
         backend: str = "auto",
+        visuals: bool | None = None,
     ) -> None:
         if backend not in ("auto", "c", "numpy"):
             raise ValueError(f"backend must be 'auto', 'c' or 'numpy', got {backend!r}")
@@ -84,7 +87,7 @@ class Simulator:
             raise RuntimeError(f"backend 'c': the compiled fluid kernel is unavailable ({kernel.unavailable_reason})")
         self.backend = "c" if backend == "c" or (backend == "auto" and kernel.available()) else "numpy"
         self.vehicle = vehicle if vehicle is not None else load_vehicle()
-        self.model = build_model(n, model_path)
+        self.model = build_model(n, model_path, visuals=visuals, sensors=visuals)
         if dt is not None:
             if not 0 < dt <= 0.05:
                 raise ValueError(f"time step dt = {dt} s is outside (0, 0.05]")

@@ -16,7 +16,7 @@ from autolycus_mj.identification import (
     synthesize_campaign,
     thesis_descent_53g,
 )
-from autolycus_mj.identification._src.batch import Evaluator, Job, lean_model_path, prepare
+from autolycus_mj.identification._src.batch import Evaluator, Job, prepare
 from autolycus_mj.identification._src.common import estimate_noise
 from autolycus_mj.identification._src.lm import _intervals_fallback
 from autolycus_mj.identification._src.synth import parse_effects
@@ -56,8 +56,8 @@ def test_parse_effects_forms():
 
 
 def test_lean_model_is_the_same_physics():
-    a = Simulator(n=2)
-    b = Simulator(n=2, model_path=lean_model_path())
+    a = Simulator(n=2, visuals=True)  # geoms, sites and sensors kept
+    b = Simulator(n=2, visuals=False)  # what the identification simulates with
     for s in (a, b):
         s.reset(np.array([0, 0, 1, 0.1, 0.2, 0.3]), np.array([0.2, 0.01, 0.02, 0.01, 0.02, 0.03]))
         s.set_command([1.0, 0.5, 0.3, -0.2])
@@ -73,7 +73,7 @@ def test_batched_evaluator_matches_single_simulation(clean_campaign):
     c = ev.vehicle.coefficients("final")
     eff = Effects.from_dict({"thruster_lag": {"tau": 0.5}})
     out = ev.run([Job(0, c, Effects(), anchor=False), Job(0, c, eff, anchor=False)])
-    sim = Simulator(coefficients=c, effects=eff, model_path=lean_model_path())
+    sim = Simulator(coefficients=c, effects=eff, visuals=False)
     sim.reset(p.eta0, p.nu0)
     zs = []
     for k in range(len(p.t)):

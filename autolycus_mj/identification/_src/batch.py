@@ -15,22 +15,16 @@ simulation (not a one-step prediction).
 
 from __future__ import annotations
 
-import hashlib
 import math
-import re
-import tempfile
-import xml.etree.ElementTree as ET
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import mujoco
 import numpy as np
 
 from ... import frames
 from ...effects import Effects
-from ...model import default_model_path
-from ...recording import Recording, RecordingError, atomic_write_text
+from ...recording import Recording, RecordingError
 from ...simulator import SimulationDiverged, Simulator
 from ...vehicle import Coefficients, Vehicle, load_vehicle
 from .common import STATE, STATE_INDEX, estimate_noise, local_fit, local_slope
@@ -38,30 +32,8 @@ from .common import STATE, STATE_INDEX, estimate_noise, local_fit, local_slope
 CHUNK = 256
 _CACHE: dict[tuple[int, float, int], Simulator] = {}
 _CACHE_MAX = 48
-_LEAN: dict[str, str] = {}
 
 
-def lean_model_path(path: str | Path | None = None) -> str:
-    """The vehicle MJCF without what only rendering needs (geoms, which are all visual with no mass and no
-    contacts, sites, sensors, cameras, lights, assets). The physics is identical (same bodies, inertials and
-    options) but a model of N vehicles compiles ~100x faster and steps ~20 % faster."""
-    src = Path(path) if path is not None else default_model_path()
-    key = str(src)
-    if key in _LEAN and Path(_LEAN[key]).is_file():
-        return _LEAN[key]
-    text = src.read_text(encoding="utf-8")
-    root = ET.fromstring(re.sub(r"<!--.*?-->", "", text, flags=re.S))
-    for parent in list(root.iter()):
-        for ch in list(parent):
-            if ch.tag in ("geom", "camera", "light", "site", "asset", "visual", "statistic", "sensor"):
-                parent.remove(ch)
-    lean = ET.tostring(root, encoding="unicode")
-    digest = hashlib.sha1(lean.encode()).hexdigest()[:12]
-    out = Path(tempfile.gettempdir()) / f"autolycus_mj_lean_{digest}.xml"
-    if not out.is_file():
-        atomic_write_text(out, lean)
-    _LEAN[key] = str(out)
-    return str(out)
 ANCHOR_K = 3.0  # soft anchoring: full pull once the simulation is ~ANCHOR_K anchor-sigmas off
 
 # MuJoCo work the identification does not need (the vehicles never touch anything)
@@ -237,7 +209,7 @@ class Evaluator:
         if key not in _CACHE:
             if len(_CACHE) >= _CACHE_MAX:
                 _CACHE.pop(next(iter(_CACHE)))
-            sim = Simulator(self.vehicle, n=size, dt=self.dt, model_path=lean_model_path())
+            sim = Simulator(self.vehicle, n=size, dt=self.dt, visuals=False)  # no geoms, sites, sensors
             sim.model.opt.disableflags |= _DISABLE
             _CACHE[key] = sim
         return _CACHE[key], size

@@ -7,7 +7,6 @@ what a real logger would know (ballast, initial state, sample rate, maneuver nam
 
 from __future__ import annotations
 
-import inspect
 import json
 import math
 import re
@@ -190,8 +189,7 @@ class ExternalForceSimulator(Simulator):
 
     def __init__(self, *args: Any, extra: Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray],
                  **kwargs: Any) -> None:
-        if "backend" in inspect.signature(Simulator.__init__).parameters:
-            kwargs["backend"] = "numpy"
+        kwargs["backend"] = "numpy"
         self.extra = extra
         super().__init__(*args, **kwargs)
 
@@ -284,9 +282,7 @@ def simulate_maneuvers(
     n = len(maneuvers)
     kw: dict[str, Any] = {"coefficients": coefficients, "n": n, "dt": dt, "effects": effects,
                           "ballast": np.array([m.ballast for m in maneuvers])}
-    from .batch import lean_model_path
-
-    kw["model_path"] = lean_model_path()
+    kw["visuals"] = False
     sim = ExternalForceSimulator(vehicle, extra=unknown, **kw) if unknown is not None else Simulator(vehicle, **kw)
     per = int(round(1.0 / (rate * dt)))
     if per < 1 or abs(per * dt * rate - 1.0) > 1e-6:
