@@ -22,7 +22,7 @@
 #include <math.h>
 #include <stddef.h>
 
-#define AFK_ABI 7
+#define AFK_ABI 8
 
 /* shared block */
 #define S_MASS 0
@@ -48,7 +48,9 @@
 #define P_GAIN 96    /* 4: thrust_gain */
 #define P_ETA 100    /* reverse_thrust_loss.eta */
 #define P_ALPHA 101  /* thruster_lag: 1 - exp(-dt / tau), 1 where tau = 0 */
-#define AFK_NPER 102
+#define P_TERMS 102  /* AFK_NSLOTS x (feature id, dof, coefficient): force terms (autolycus_mj/force_terms.py) */
+#define AFK_NSLOTS 8 /* force_terms.MAX_SLOTS */
+#define AFK_NPER (P_TERMS + 3 * AFK_NSLOTS)
 
 int afk_abi(void) { return AFK_ABI; }
 int afk_nshared(void) { return AFK_NSHARED; }
@@ -98,6 +100,25 @@ static void sname_rotation(const double *qp, double *R) {
     R[6] = 2 * (qx * qz - qw * qy);
     R[7] = 2 * (qy * qz + qw * qx);
     R[8] = 1 - 2 * (qx * qx + qy * qy);
+}
+
+/* Feature `id` of force_terms.FEATURES (same order; nr relative velocity, depth, acting thrust th).
+ * An unknown id gives NaN, which the state check then reports. */
+static inline double term_feature(int id, const double *nr, double depth, const double *th) {
+    switch (id) {
+    case 0: case 1: case 2: case 3: case 4: case 5: return nr[id] * fabs(nr[id]);
+    case 6: case 7: case 8: case 9: case 10: case 11: return nr[id - 6];
+    case 12: return nr[0] * nr[1];
+    case 13: return nr[0] * nr[2];
+    case 14: return nr[0] * nr[4];
+    case 15: return nr[0] * nr[5];
+    case 16: return nr[1] * nr[5];
+    case 17: return nr[2] * nr[4];
+    case 18: return depth;
+    case 19: return 1.0;
+    case 20: case 21: case 22: case 23: return th[id - 20];
+    default: return NAN;
+    }
 }
 
 /* One vehicle. tau_out may be NULL. */
@@ -169,6 +190,19 @@ static void vehicle_forces(const double *S, const double *P, const double *qp, c
 
     double tau[6];
     for (int i = 0; i < 6; i++) tau[i] = tt[i] + dmp[i] + rst[i] - ca[i] - crb[i] + extra[i];
+    /* force terms: tau[dof] += c feature (numpy: force_terms.term_force, added after the sum above) */
+    double tterm[6] = {0, 0, 0, 0, 0, 0};
+    int has_terms = 0;
+    for (int s = 0; s < AFK_NSLOTS; s++) {
+        const double *sl = P + P_TERMS + 3 * s;
+        if (sl[2] == 0.0 || sl[0] < 0.0) continue;
+        const int dof = (int)sl[1];
+        if (dof < 0 || dof > 5) continue;
+        tterm[dof] += sl[2] * term_feature((int)sl[0], nr, depth, th);
+        has_terms = 1;
+    }
+    if (has_terms)
+        for (int i = 0; i < 6; i++) tau[i] = tau[i] + tterm[i];
     matvec6(P + P_MINV, tau, nudot);
     if (tau_out)
         for (int i = 0; i < 6; i++) tau_out[i] = tau[i];

@@ -17,6 +17,9 @@ current                vx, vy (m/s, earth frame)                    uniform irro
 linear_damping         Xu, Yv, Zw (kg/s), Kp, Mq, Nr (kg m^2/s)     laminar/linear skin-friction damping
 cg_offset              dx, dy, dz (m)                               centre of gravity displaced from the
                                                                     model's (restoring moment only)
+terms                  DOF_FEATURE keys, e.g. Z_u*w                 free-form generalized forces
+                                                                    c x feature(state, thrust), see
+                                                                    :mod:`autolycus_mj.force_terms`
 =====================  ===========================================  =====================================
 
 The thrust chain is: command -> dead time -> static map (gain, reverse loss) -> first-order lag -> force.
@@ -30,6 +33,8 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+
+from . import force_terms
 
 __all__ = ["EFFECT_PARAMETERS", "Effects", "EffectArrays", "ThrusterState", "thruster_step"]
 
@@ -45,6 +50,8 @@ EFFECT_PARAMETERS: dict[str, tuple[str, ...]] = {
     "linear_damping": ("Xu", "Yv", "Zw", "Kp", "Mq", "Nr"),
     "cg_offset": ("dx", "dy", "dz"),
 }
+
+TERMS = "terms"  # the entry of Effects holding free-form force terms (autolycus_mj.force_terms)
 
 _NEUTRAL: dict[str, dict[str, float]] = {
     "buoyancy_depth": {"dB_dz": 0.0, "z0": 0.0},
@@ -71,6 +78,9 @@ class Effects:
 
     def __post_init__(self) -> None:
         for name, params in self.values.items():
+            if name == TERMS:  # free-form force terms (not a library effect: not in EFFECT_PARAMETERS)
+                force_terms.validate(params)
+                continue
             if name not in EFFECT_PARAMETERS:
                 raise KeyError(f"unknown effect {name!r}; known effects: {sorted(EFFECT_PARAMETERS)}")
             unknown = set(params) - set(EFFECT_PARAMETERS[name])
@@ -99,7 +109,9 @@ class Effects:
         return cls({k: {kk: float(vv) for kk, vv in v.items()} for k, v in d.items()})
 
     def params(self, name: str) -> dict[str, float]:
-        """Parameters of one effect, neutral values where it is off."""
+        """Parameters of one effect, neutral values where it is off (``"terms"``: the terms given)."""
+        if name == TERMS:
+            return dict(self.values.get(TERMS, {}))
         if name not in EFFECT_PARAMETERS:
             raise KeyError(f"unknown effect {name!r}; known effects: {sorted(EFFECT_PARAMETERS)}")
         return {**_NEUTRAL[name], **dict(self.values.get(name, {}))}
@@ -134,6 +146,7 @@ class EffectArrays:
     current: np.ndarray  # (N, 3) earth frame SNAME (vz = 0)
     linear: np.ndarray  # (N, 6)
     cg_offset: np.ndarray  # (N, 3)
+    terms: np.ndarray  # (N, n_features, 6) force-term coefficients (autolycus_mj.force_terms)
 
     @classmethod
     def build(cls, effects: Effects | Sequence[Effects], n: int) -> EffectArrays:
@@ -155,11 +168,16 @@ class EffectArrays:
             current=np.stack([col("current", "vx"), col("current", "vy"), np.zeros(n)], axis=-1),
             linear=np.stack([col("linear_damping", k) for k in EFFECT_PARAMETERS["linear_damping"]], axis=-1),
             cg_offset=np.stack([col("cg_offset", k) for k in EFFECT_PARAMETERS["cg_offset"]], axis=-1),
+            terms=force_terms.dense([e.params(TERMS) for e in effs]),
         )
 
     @property
     def has_current(self) -> bool:
         return bool(np.any(self.current != 0.0))
+
+    @property
+    def has_terms(self) -> bool:
+        return bool(np.any(self.terms != 0.0))
 
     @property
     def has_thruster_dynamics(self) -> bool:

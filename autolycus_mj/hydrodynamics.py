@@ -18,6 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import force_terms
 from .effects import EffectArrays
 from .vehicle import Coefficients
 
@@ -204,7 +205,8 @@ def generalized_forces(
 
     Returns ``(tau_other, nu_dot)`` with tau_other = thrust + damping + restoring - C_A(nu_r) nu_r
     - C_RB(nu) nu - M_A a_c (a_c: the body-frame rate of change of a constant earth-frame current) and
-    ``nu_dot = (M_RB + M_A)^-1 tau_other``, the exact solution of the thesis's coupled equations.
+    ``nu_dot = (M_RB + M_A)^-1 tau_other``, the exact solution of the thesis's coupled equations. The
+    ``terms`` effect (:mod:`autolycus_mj.force_terms`) adds its free-form forces to tau_other.
     """
     if params.effects.has_current:
         vc = current_body(params, r_s)
@@ -224,6 +226,8 @@ def generalized_forces(
         - rigid_body_coriolis(params.rigid, nu)
         + extra
     )
+    if params.effects.has_terms:
+        tau = tau + force_terms.term_force(params.effects.terms, nu_r, depth, thrust)
     nu_dot = np.einsum("nij,nj->ni", params.m_total_inv, tau)
     return tau, nu_dot
 

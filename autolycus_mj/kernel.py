@@ -33,6 +33,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from . import force_terms
 from .hydrodynamics import HydroParams
 
 __all__ = [
@@ -51,9 +52,9 @@ __all__ = [
     "unavailable_reason",
 ]
 
-ABI = 7
+ABI = 8
 NSHARED = 41
-NPER = 102
+NPER = 102 + 3 * force_terms.MAX_SLOTS  # the last block: (feature id, dof, coefficient) per force term
 THRUST_GIVEN, THRUST_MAP, THRUST_LAG = 0, 1, 2
 
 SOURCE = Path(__file__).with_name("_fluid_kernel.c")
@@ -311,6 +312,7 @@ def pack(params: HydroParams, dt: float | None = None) -> np.ndarray:
             e.gain.reshape(n, 4),
             e.eta.reshape(n, 1),
             alpha.reshape(n, 1),
+            force_terms.term_slots(e.terms),
         ],
         axis=1,
     )
