@@ -20,6 +20,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "autolycus_mj.training.cli",  # train
     "autolycus_mj.visualization",  # view
     "autolycus_mj.identification.cli",  # fit, diagnose, synth
+    "autolycus_mj.sweep.cli",  # sweep train|diagnose|design
 )
 
 
@@ -42,7 +43,51 @@ def build_parser() -> argparse.ArgumentParser:
         register = getattr(module, "register", None)
         if register is not None:
             register(sub)
+    _register_convert(sub)
     return parser
+
+
+def cmd_convert(args: argparse.Namespace) -> int:
+    """Convert a recording between CSV, Parquet and ROS 2 bags (by the file suffixes)."""
+    from pathlib import Path
+
+    from .recording import read_recording
+    from .rosbag import is_bag, read_bag, write_bag
+
+    src, dst = Path(args.input), Path(args.output)
+    if src.resolve() == dst.resolve():
+        raise ValueError(f"{dst}: the output is the input")
+    if args.mapping and not is_bag(src):
+        raise ValueError(f"--mapping {args.mapping}: only a ROS 2 bag input uses a mapping; {src} is not a bag")
+    rec = read_bag(src, args.mapping) if is_bag(src) else read_recording(src)
+    suffix = dst.suffix.lower()
+    if suffix in (".csv", ".parquet"):
+        rec.save(dst)
+    elif suffix in (".mcap", ""):
+        write_bag(rec, dst)
+    else:
+        raise ValueError(f"{dst}: unknown output format {suffix!r}; use .csv, .parquet, .mcap or a bag directory")
+    span = f"t = {rec.t[0]:g}-{rec.t[-1]:g} s" if len(rec) else ""
+    print(f"{src} -> {dst}: {len(rec)} samples, {span}, channels {rec.measured}, extra {list(rec.extra)}")
+    return 0
+
+
+def _register_convert(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "convert", help="convert a recording between CSV, Parquet and ROS 2 bags (MCAP, sqlite3)",
+        description="Convert by file suffix: .csv, .parquet, .mcap (one MCAP file), .db3 or a rosbag2 directory "
+        "(input only for .db3). Bags are read through a topic mapping (defaults for nav_msgs/Odometry, "
+        "sensor_msgs/Imu, geometry_msgs/TwistStamped, sensor_msgs/FluidPressure, thrust commands) with the "
+        "ROS ENU/FLU frames converted to SNAME NED/FRD; written bags use standard message types "
+        "(see autolycus_mj/rosbag.py).",
+    )
+    p.add_argument("input", help="recording to read: NAME.csv, NAME.parquet, NAME.mcap, NAME.db3 or a bag directory")
+    p.add_argument("output", help="file to write: NAME.csv, NAME.parquet, NAME.mcap, or a directory name without "
+                   "suffix (rosbag2 directory, MCAP storage)")
+    p.add_argument("--mapping", metavar="FILE", default=None,
+                   help="TOML mapping from bag topics and fields to channels (default: detect standard message "
+                   "types; NAME.mapping.toml beside the bag is used when present)")
+    p.set_defaults(func=cmd_convert)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

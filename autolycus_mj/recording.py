@@ -221,9 +221,28 @@ def _read_parquet_columns(path: Path) -> dict[str, np.ndarray]:
     }
 
 
+def _read_bag_columns(path: Path) -> dict[str, np.ndarray]:
+    from .rosbag import read_bag_columns  # ROS 2 bags: autolycus_mj/rosbag.py (mapping, frames, resampling)
+
+    return read_bag_columns(path)
+
+
+def _read_bag_meta(path: Path) -> dict[str, Any]:
+    from .rosbag import read_bag_meta
+
+    return read_bag_meta(path)
+
+
+_read_bag_columns.read_meta = _read_bag_meta  # type: ignore[attr-defined]  # metadata for bags without a sidecar
+
+# key: the file suffix; "/" is a directory (a rosbag2 bag directory with metadata.yaml). A reader may carry
+# ``read_meta(path) -> dict``, used when there is no JSON sidecar.
 READERS: dict[str, Callable[[Path], dict[str, np.ndarray]]] = {
     ".csv": _read_csv_columns,
     ".parquet": _read_parquet_columns,
+    ".mcap": _read_bag_columns,
+    ".db3": _read_bag_columns,
+    "/": _read_bag_columns,
 }
 
 
@@ -254,11 +273,11 @@ def read_sidecar(path: Path) -> dict[str, Any]:
 
 
 def read_recording(path: str | Path, *, min_samples: int = 2) -> Recording:
-    """Read and validate a recording (CSV or Parquet, plus its JSON sidecar)."""
+    """Read and validate a recording (CSV, Parquet or a ROS 2 bag, plus its JSON sidecar)."""
     path = Path(path)
     if not path.exists():
         raise RecordingError(f"{path}: file does not exist")
-    reader = READERS.get(path.suffix.lower())
+    reader = READERS.get("/" if path.is_dir() else path.suffix.lower())
     if reader is None:
         raise RecordingError(f"{path}: no reader for suffix {path.suffix!r}; known: {sorted(READERS)}")
     cols = reader(path)
@@ -321,4 +340,6 @@ def read_recording(path: str | Path, *, min_samples: int = 2) -> Recording:
             )
     extra = {k: v for k, v in cols.items() if k not in COLUMNS}
     meta = read_sidecar(path)
+    if not meta and hasattr(reader, "read_meta"):
+        meta = reader.read_meta(path)
     return Recording(t.copy(), thrust, {k: v.copy() for k, v in channels.items()}, meta, extra, path.stem)
