@@ -86,14 +86,34 @@ def test_batched_evaluator_matches_single_simulation(clean_campaign):
 
 
 def test_true_model_residual_is_noise(clean_campaign):
-    """Soft multiple-shooting anchors inject no noise: the true model has chi^2 per residual ~ 1."""
-    from autolycus_mj.identification._src.lm import Problem, run_one
+    """Soft multiple-shooting anchors inject no noise: the true model, with the initial states estimated (the
+    sidecars do not hold them), has chi^2 per residual ~ 1; held at the first samples' measurement it has not
+    (the start matters: that is why it is estimated)."""
+    from autolycus_mj.identification._src.fit import init_defs
+    from autolycus_mj.identification._src.lm import Problem, levenberg_marquardt, run_one
     from autolycus_mj.identification._src.params import ParamSpace
 
+    assert all("initial_state" not in r.meta for r in clean_campaign.recordings)
+    assert set(clean_campaign.truth["initial_states"]) >= {r.name for r in clean_campaign.recordings}
     ev = Evaluator([prepare(r, 0.01, segment=20.0) for r in clean_campaign.recordings])
-    prob = Problem(ev, ParamSpace([], ev.vehicle.coefficients("final"), Effects()), range(4))
-    (r,) = run_one(ev, prob.residuals_at([np.zeros(0)]))
-    assert 0.9 < float(r @ r) / len(r) < 1.1
+    c = ev.vehicle.coefficients("final")
+    held = Problem(ev, ParamSpace([], c, Effects()), range(4))
+    (r_held,) = run_one(ev, held.residuals_at([np.zeros(0)]))
+    sp = ParamSpace(init_defs(ev, range(4), None), c, Effects())
+    assert any(d.prior is None for d in sp.defs) and any(d.prior is not None for d in sp.defs)
+    prob = Problem(ev, sp, range(4))
+    res = run_one(ev, levenberg_marquardt(prob, np.zeros(len(sp)), max_iter=15))
+    r = res.r[: prob.n_data]
+    assert 0.9 < float(r @ r) / len(r) < 1.1, float(r @ r) / len(r)
+    assert float(r_held @ r_held) / len(r_held) > float(r @ r) / len(r)
+    # the estimated start is close to the true one (theta within 0.1 deg, unmeasured w within 5 mm/s)
+    from autolycus_mj.identification._src.fit import initial_states
+
+    est = initial_states(sp, res.x, ev)
+    for i, rec in enumerate(clean_campaign.recordings):
+        true = clean_campaign.truth["initial_states"][rec.name]
+        assert abs(est[i][4] - true["eta"][4]) < math.radians(0.1), (rec.name, est[i][4], true["eta"][4])
+        assert abs(est[i][8] - true["nu"][2]) < 0.005
 
 
 def test_intervals_match_mujoco_sysid():
@@ -139,7 +159,7 @@ def test_fit_estimates_unmeasured_initial_velocity():
                     {"ballast_N": 0.0}, {}, "surge_cut")
     res = fit([cut], params="Xuu")
     assert abs(res.parameters["Xuu"].value + 40.0) < 2.0
-    assert "surge_cut" in res.initial_velocities
+    assert "surge_cut" in res.initial_states
 
 
 def test_fit_write_and_errors(tmp_path, clean_campaign):

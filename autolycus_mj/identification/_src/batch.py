@@ -27,7 +27,7 @@ from ...effects import Effects
 from ...recording import Recording, RecordingError
 from ...simulator import SimulationDiverged, Simulator
 from ...vehicle import Coefficients, Vehicle, load_vehicle
-from .common import STATE, STATE_INDEX, estimate_noise, local_fit, local_slope
+from .common import STATE, STATE_INDEX, estimate_noise, local_fit, local_fit_sd
 
 CHUNK = 256
 _CACHE: dict[tuple[int, float, int], Simulator] = {}
@@ -62,6 +62,9 @@ class Prepared:
     nu0: np.ndarray  # (6,)
     init_known: bool  # initial state from the sidecar
     unmeasured_nu0: tuple[str, ...]  # velocity components not measured at t0 (candidates for estimation)
+    # measurement of each initial-state component (value, 1 sigma): from the recording's first samples and/or
+    # the sidecar's initial_state (a measurement with stated uncertainty, never truth); absent = unmeasured
+    prior: dict[str, tuple[float, float]] = field(default_factory=dict)
     anchors: dict[int, np.ndarray] = field(default_factory=dict)  # sample index -> (12,) with NaN
     anchor_sigma: dict[str, float] = field(default_factory=dict)  # uncertainty of an anchor value
 
@@ -110,32 +113,18 @@ def prepare(
             ok = np.isfinite(v)
             v[ok] = np.unwrap(v[ok])
         y[:, STATE_INDEX[c]] = v
-    sig = {c: float(sigma[c]) if sigma and c in sigma else estimate_noise(t, y[:, STATE_INDEX[c]], c) for c in measured}
+    stated = _sidecar_noise(rec)
+    sig = {c: float(sigma[c]) if sigma and c in sigma else stated[c] if c in stated
+           else estimate_noise(t, y[:, STATE_INDEX[c]], c) for c in measured}
     rate = float(np.median(np.diff(t)))
-    hw = max(0.5, 2.5 * rate)
+    # smoothing half-window per channel (channels may be logged at different rates)
+    hwc: dict[str, float] = {}
+    for c in measured:
+        tc = t[np.isfinite(y[:, STATE_INDEX[c]])]
+        rc = float(np.median(np.diff(tc))) if tc.size > 1 else rate
+        hwc[c] = max(0.5, 2.5 * rc)
 
-    st = rec.meta.get("initial_state")
-    eta0 = np.array([0.0, 0.0, 1.0, 0.0, 0.0, 0.0])
-    nu0 = np.zeros(6)
-    init_known = isinstance(st, dict) and "eta" in st and "nu" in st
-    if init_known:
-        eta0 = np.asarray(st["eta"], dtype=float)
-        nu0 = np.asarray(st["nu"], dtype=float)
-    else:
-        if isinstance(st, dict) and "eta" in st:
-            eta0 = np.asarray(st["eta"], dtype=float)
-        if isinstance(st, dict) and "nu" in st:
-            nu0 = np.asarray(st["nu"], dtype=float)
-        for c in measured:
-            v0 = local_fit(t, y[:, STATE_INDEX[c]], 0.0, hw)
-            if math.isfinite(v0):
-                i = STATE_INDEX[c]
-                if i < 6:
-                    eta0[i] = v0
-                else:
-                    nu0[i - 6] = v0
-        # the rates of measured positions/angles give nothing here for body velocities in general; leave 0
-        _ = local_slope
+    eta0, nu0, prior, init_known = _initial_state(rec, t, y, measured, sig, hwc)
     unmeasured = tuple(k for k in ("u", "v", "w", "p", "q", "r") if k not in measured)
     anchors: dict[int, np.ndarray] = {}
     if segment is not None and segment > 0:
@@ -146,16 +135,97 @@ def prepare(
             a = np.full(12, np.nan)
             for c in measured:
                 i = STATE_INDEX[c]
-                a[i] = local_fit(t, y[:, i], float(t[k]), hw)
+                a[i] = local_fit(t, y[:, i], float(t[k]), hwc[c])
             anchors[k] = a
     cmd = np.asarray(rec.thrust, dtype=float)[keep]
-    n_win = max(3, int(2 * hw / rate) + 1)
-    anchor_sigma = {c: sig[c] * 1.5 / math.sqrt(n_win) for c in measured}
+    anchor_sigma = {}
+    for c in measured:
+        tc = t[np.isfinite(y[:, STATE_INDEX[c]])]
+        n_win = max(3, int(np.sum(np.abs(tc - tc[len(tc) // 2]) <= hwc[c])))
+        anchor_sigma[c] = sig[c] * 1.5 / math.sqrt(n_win)
     return Prepared(
         rec=rec, name=rec.name, t=t, steps=steps, cmd=cmd, y=y, channels=tuple(measured), sigma=sig,
         ballast=rec.ballast, eta0=eta0, nu0=nu0, init_known=bool(init_known), unmeasured_nu0=unmeasured,
-        anchors=anchors, anchor_sigma=anchor_sigma,
+        prior=prior, anchors=anchors, anchor_sigma=anchor_sigma,
     )
+
+
+# default uncertainty of a sidecar initial_state without initial_state_sigma (1 sigma, SI): a logger's
+# figure, good to about a realistic sensor's noise
+_SIDECAR_STATE_SIGMA: dict[str, float] = {
+    "x": 0.1, "y": 0.1, "z": 0.05, "phi": math.radians(1.0), "theta": math.radians(1.0), "psi": math.radians(2.0),
+    "u": 0.02, "v": 0.02, "w": 0.02, "p": math.radians(1.0), "q": math.radians(1.0), "r": math.radians(1.0),
+}
+
+
+def _sidecar_noise(rec: Recording) -> dict[str, float]:
+    """``noise_sigma`` of the sidecar: {channel: 1 sigma in SI}, the stated measurement noise (e.g. of
+    visually estimated data, whose noise cannot be estimated from a few samples)."""
+    ns = rec.meta.get("noise_sigma")
+    if ns is None:
+        return {}
+    if not isinstance(ns, dict):
+        raise RecordingError(f"{rec.name}: sidecar noise_sigma must be {{channel: sigma (SI)}}, got {ns!r}")
+    out = {}
+    for c, v in ns.items():
+        if c not in STATE:
+            raise RecordingError(f"{rec.name}: sidecar noise_sigma: unknown channel {c!r}; channels: {list(STATE)}")
+        if isinstance(v, bool) or not isinstance(v, int | float) or not (math.isfinite(v) and v > 0):
+            raise RecordingError(f"{rec.name}: sidecar noise_sigma[{c!r}] = {v!r} must be a positive number (SI)")
+        out[c] = float(v)
+    return out
+
+
+def _initial_state(
+    rec: Recording, t: np.ndarray, y: np.ndarray, measured: Sequence[str], sig: dict[str, float],
+    hw: dict[str, float]
+) -> tuple[np.ndarray, np.ndarray, dict[str, tuple[float, float]], bool]:
+    """Start guess (eta0, nu0) and the measurements of the initial state (component -> (value, sigma)).
+
+    Measured channels: a local fit to the first samples, with its standard error. The sidecar's
+    ``initial_state`` (optional) is a measurement too, with ``initial_state_sigma`` (same layout) or a default
+    uncertainty; where both exist they are combined by inverse variance. Components with neither are
+    unmeasured: the fit estimates them freely from these guesses (z 1 m, everything else 0).
+    """
+    prior: dict[str, tuple[float, float]] = {}
+    for c in measured:
+        v0, f = local_fit_sd(t, y[:, STATE_INDEX[c]], 0.0, hw[c])
+        if math.isfinite(v0):
+            prior[c] = (v0, max(f, 0.3) * sig[c])
+    st = rec.meta.get("initial_state")
+    known = False
+    if isinstance(st, dict) and st:
+        sd_meta = rec.meta.get("initial_state_sigma") or {}
+        if not isinstance(sd_meta, dict):
+            raise RecordingError(f"{rec.name}: sidecar initial_state_sigma must be {{\"eta\": [6], \"nu\": [6]}}")
+        for part, names in (("eta", STATE[:6]), ("nu", STATE[6:])):
+            if part not in st:
+                continue
+            vals = np.asarray(st[part], dtype=float)
+            sds = sd_meta.get(part)
+            if sds is not None and (not isinstance(sds, list) or len(sds) != 6):
+                raise RecordingError(f"{rec.name}: sidecar initial_state_sigma[{part!r}] must be a list of 6 numbers")
+            for k, c in enumerate(names):
+                s_ = float(sds[k]) if sds is not None else _SIDECAR_STATE_SIGMA[c]
+                if not (math.isfinite(vals[k]) and math.isfinite(s_) and s_ > 0):
+                    raise RecordingError(f"{rec.name}: sidecar initial_state {part}[{k}] = {vals[k]} +- {s_}: "
+                                         f"need a finite value and a positive uncertainty")
+                if c in prior:  # both: inverse-variance combination
+                    m, s = prior[c]
+                    wa, wb = 1 / s**2, 1 / s_**2
+                    prior[c] = ((wa * m + wb * vals[k]) / (wa + wb), 1 / math.sqrt(wa + wb))
+                else:
+                    prior[c] = (float(vals[k]), s_)
+            known = True
+    eta0 = np.array([0.0, 0.0, 1.0, 0.0, 0.0, 0.0])
+    nu0 = np.zeros(6)
+    for c, (v, _) in prior.items():
+        i = STATE_INDEX[c]
+        if i < 6:
+            eta0[i] = v
+        else:
+            nu0[i - 6] = v
+    return eta0, nu0, prior, known
 
 
 @dataclass

@@ -97,6 +97,26 @@ def local_fit(t: np.ndarray, x: np.ndarray, t0: float, half_window: float) -> fl
     return float(np.polyval(coef, 0.0))
 
 
+def local_fit_sd(t: np.ndarray, x: np.ndarray, t0: float, half_window: float) -> tuple[float, float]:
+    """(value at t0, its standard error in units of the samples' noise sigma) of a local quadratic (linear
+    below 5 samples) fitted to the finite samples within +-half_window; (NaN, inf) without samples; a lone
+    nearest sample (factor 1) when fewer than 3 lie in the window."""
+    sel = np.isfinite(x) & (np.abs(t - t0) <= half_window)
+    if sel.sum() < 3:
+        fin = np.isfinite(x)
+        if not fin.any():
+            return math.nan, math.inf
+        i = int(np.argmin(np.where(fin, np.abs(t - t0), np.inf)))
+        return float(x[i]), 1.0
+    tt, xx = t[sel] - t0, x[sel]
+    deg = 2 if sel.sum() >= 5 else 1
+    scale = max(float(np.max(np.abs(tt))), 1e-9)
+    V = np.vander(tt / scale, deg + 1, increasing=True)
+    coef, *_ = np.linalg.lstsq(V, xx, rcond=None)
+    cov = np.linalg.pinv(V.T @ V)
+    return float(coef[0]), float(math.sqrt(max(cov[0, 0], 0.0)))
+
+
 def local_slope(t: np.ndarray, x: np.ndarray, t0: float, half_window: float) -> float:
     sel = np.isfinite(x) & (np.abs(t - t0) <= half_window)
     if sel.sum() < 3:

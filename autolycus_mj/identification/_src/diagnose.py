@@ -40,10 +40,10 @@ from .common import (
     smooth_derivative,
     wrap,
 )
-from .fit import init_defs, initial_velocities, nrmse, select_coefficients, summarize
+from .fit import init_defs, initial_states, nrmse, select_coefficients, summarize
 from .library import CANDIDATES, LOCATORS, explain, not_testable_reason, separating_words, starts
 from .lm import LMResult, Problem, levenberg_marquardt, run_concurrently, run_one
-from .params import ParamDef, ParamSpace, coefficient_param, effect_param
+from .params import INIT_STATE, ParamDef, ParamSpace, coefficient_param, effect_param, with_start
 
 DEFAULT_SPLIT = 0.7  # without --holdout: fit on the first 70 % of each recording, score on the rest
 
@@ -75,6 +75,7 @@ class Criteria:
     # the channels where a missing effect shows (with it on, current, linear damping and CG offset failed)
     reweight_channels: bool = False
     misfit_sigma: float = 3.0  # held-out channels whose baseline free-run RMS error exceeds this (noise sigma)
+    propose_terms: bool = True  # search free-form force terms when a residual stays unexplained (_src/terms.py)
 
 
 @dataclass
@@ -89,7 +90,7 @@ class _Model:
         return 2.0 * self.result.cost
 
     def coefficients_effects(self) -> tuple[Coefficients, Effects]:
-        c, e, _ = self.space.build(self.result.x, -1, np.zeros(6))
+        c, e, _, _ = self.space.build(self.result.x, -1)
         return c, e
 
     def values(self) -> dict[str, float]:
@@ -116,6 +117,7 @@ class Diagnosis:
     rounds: list[dict[str, Any]] = field(default_factory=list)
     wall_time_s: float = 0.0
     notes: list[str] = field(default_factory=list)
+    proposed: list[dict[str, Any]] = field(default_factory=list)  # terms beyond the library (_src/terms.py)
     # for the report (not in the JSON)
     _plots: dict[str, Any] = field(default_factory=dict, repr=False)
 
@@ -130,6 +132,7 @@ class Diagnosis:
             "rejected": self.rejected,
             "undecided": self.undecided,
             "unexplained": self.unexplained,
+            "proposed": self.proposed,
             "mismatch": self.mismatch,
             "fit": self.fit,
             "model": {"coefficients": self.coefficients.as_dict(), "effects": self.fitted_effects.as_dict(),
@@ -194,17 +197,42 @@ def _space(
     defs: list[ParamDef] = [coefficient_param(n, prior, float(getattr(coefs, n))) for n in coef_names]
     defs += [effect_param(n, v, z_max=z_max) for n, v in effect_values.items()]
     for d in init_defs(ev, recs, free_initial):
-        if d.rec in init_values:
-            v = float(init_values[d.rec][("u", "v", "w", "p", "q", "r").index(d.key)])
-            d = ParamDef(d.name, d.kind, v, d.lower, d.upper, d.scale, d.fd, d.typical, d.neutral, d.rec)
+        if d.rec in init_values:  # start from the current estimate; the prior stays the measurement
+            d = with_start(d, float(init_values[d.rec][INIT_STATE.index(d.key)]))
         defs.append(d)
     return ParamSpace(defs, coefs, Effects())
 
 
+HOLDOUT_START_WINDOW = 10.0  # s: a held-out recording's initial state is estimated from its first seconds
+
+
+def _estimate_starts(ev: Evaluator, hold_idx: Sequence[int], start_idx: Sequence[int],
+                     models: Sequence[tuple[Coefficients, Effects]], max_iter: int = 8) -> list[dict[int, np.ndarray]]:
+    """The initial state of every held-out recording under each model, estimated (free run, measurements as
+    priors, unmeasured components free) from its first :data:`HOLDOUT_START_WINDOW` seconds only
+    (``start_idx``: those truncated copies); the rest of the recording is never seen. All models in one batch."""
+    if not hold_idx:
+        return [{} for _ in models]
+    gens, spaces = [], []
+    for c, e in models:
+        sp = ParamSpace(init_defs(ev, start_idx, None), c, e)
+        spaces.append(sp)
+        gens.append(levenberg_marquardt(Problem(ev, sp, start_idx, anchor=False), np.zeros(len(sp)),
+                                        max_iter=max_iter, min_sensitivity=0.3))
+    results = run_concurrently(ev, gens)
+    out = []
+    for sp, res in zip(spaces, results, strict=True):
+        st = initial_states(sp, res.x, ev) if res.success else {}
+        out.append({h: st[s] for h, s in zip(hold_idx, start_idx, strict=True) if s in st})
+    return out
+
+
 def _holdout_chi2(ev: Evaluator, idx: Sequence[int], models: Sequence[tuple[Coefficients, Effects]],
-                  windows: dict[int, tuple[float, float]]) -> list[float]:
-    """Free-run chi^2 (noise units) of each model on the held-out recordings, all in one batch."""
-    jobs = [Job(i, c, e, None, None, anchor=False) for c, e in models for i in idx]
+                  windows: dict[int, tuple[float, float]], starts_: Sequence[dict[int, np.ndarray]]) -> list[float]:
+    """Free-run chi^2 (noise units) of each model on the held-out recordings from its own estimated starts,
+    all in one batch."""
+    jobs = [Job(i, c, e, st[i][:6] if i in st else None, st[i][6:] if i in st else None, anchor=False)
+            for (c, e), st in zip(models, starts_, strict=True) for i in idx]
     res = ev.run(jobs)
     out = []
     for k in range(len(models)):
@@ -618,9 +646,14 @@ def diagnose(
                      f"held out (the held-out score simulates the whole recording and scores the last "
                      f"{1 - DEFAULT_SPLIT:.0%})")
         windows = {len(fit_prep) + i: (DEFAULT_SPLIT * p.duration, p.duration) for i, p in enumerate(hold_prep)}
-    ev = Evaluator(fit_prep + hold_prep, vehicle=vehicle, dt=dt, factory=factory)
+    # truncated copies of the held-out recordings: their initial states are estimated from these alone
+    start_prep = [prepare(p.rec, dt, segment=None, t_end=min(p.duration, max(HOLDOUT_START_WINDOW,
+                                                                              float(p.t[min(4, len(p.t) - 1)]))))
+                  for p in hold_prep]
+    ev = Evaluator(fit_prep + hold_prep + start_prep, vehicle=vehicle, dt=dt, factory=factory)
     fit_idx = list(range(len(fit_prep)))
     hold_idx = list(range(len(fit_prep), len(fit_prep) + len(hold_prep)))
+    start_idx = list(range(len(fit_prep) + len(hold_prep), len(fit_prep) + 2 * len(hold_prep)))
     zs = np.concatenate([p.y[:, STATE_INDEX["z"]] for p in fit_prep if "z" in p.channels] or [np.zeros(0)])
     zs = zs[np.isfinite(zs)]
     z_max = float(zs.max()) + 1.0 if zs.size else None
@@ -668,7 +701,7 @@ def diagnose(
         # candidates start from the prior coefficients plus the effects accepted so far, not from the
         # baseline's optimum, whose coefficients are distorted by whatever physics it lacks
         cur_coefs = base if not current.effects else current.coefficients_effects()[0]
-        init_vals = initial_velocities(current.space, current.result.x, ev)
+        init_vals = initial_states(current.space, current.result.x, ev)
         tags = []
         for name in candidates:
             if name in current.effects:
@@ -733,8 +766,8 @@ def diagnose(
                 best[name] = m
         evals: dict[str, dict[str, Any]] = {}
         names_b = list(best)
-        hchi = _holdout_chi2(ev, hold_idx, [current.coefficients_effects()] +
-                             [best[n].coefficients_effects() for n in names_b], windows)
+        h_models = [current.coefficients_effects()] + [best[n].coefficients_effects() for n in names_b]
+        hchi = _holdout_chi2(ev, hold_idx, h_models, windows, _estimate_starts(ev, hold_idx, start_idx, h_models))
         for name, m in best.items():
             st = _stats(current, m, name, crit)
             h0, h1 = hchi[0], hchi[1 + names_b.index(name)]
@@ -847,9 +880,10 @@ def diagnose(
             if full in fv:
                 ent["parameters"][k] = fv[full]
         ent["explanation"] = explain(ent["name"], ent["parameters"], ent["ci"], ent["identified_parameters"])
-    free_before = _free_run(ev, hold_idx, c0, e0)
-    free_after = _free_run(ev, hold_idx, c1, e1)
-    free_thesis = _free_run(ev, hold_idx, base, Effects())
+    st_b, st_a, st_t = _estimate_starts(ev, hold_idx, start_idx, [(c0, e0), (c1, e1), (base, Effects())])
+    free_before = _free_run(ev, hold_idx, c0, e0, st_b)
+    free_after = _free_run(ev, hold_idx, c1, e1, st_a)
+    free_thesis = _free_run(ev, hold_idx, base, Effects(), st_t)
     nr_before = nrmse(ev, free_before, hold_idx, windows)
     nr_after = nrmse(ev, free_after, hold_idx, windows)
     nr_thesis = nrmse(ev, free_thesis, hold_idx, windows)
@@ -876,16 +910,26 @@ def diagnose(
         "segment_s": segment,
         "dt": dt,
     }
-    final_free = _free_run(ev, fit_idx, c1, e1, initial_velocities(current.space, current.result.x, ev))
+    final_free = _free_run(ev, fit_idx, c1, e1, initial_states(current.space, current.result.x, ev))
     unexplained = _unexplained(ev, current, final_free, crit)
+    # --- issue #9 item 4: propose a missing term beyond the library (autolycus_mj/identification/_src/terms.py) ---
+    proposed: list[dict[str, Any]] = []
+    if unexplained and crit.propose_terms:
+        from .terms import propose_terms
+
+        proposed, term_notes = propose_terms(ev, current, hold_idx=hold_idx, windows=windows, veto=veto,
+                                             criteria=crit, log=log)
+        notes += term_notes
+    # --- end of the term proposal ---
     diag = Diagnosis(
         effects=accepted, rejected=rejected, undecided=undecided, unexplained=unexplained, mismatch=mismatch,
+        proposed=proposed,
         fit=fit_section, coefficients=c1, fitted_effects=e1, baseline_coefficients=c0, rounds=rounds,
         wall_time_s=time.perf_counter() - t_start, notes=notes,
     )
     diag._plots = {"ev": ev, "fit_idx": fit_idx, "hold_idx": hold_idx, "before": free_before, "after": free_after,
                    "baseline_model": baseline, "final_model": current, "windows": windows,
-                   "fit_before": _free_run(ev, fit_idx, c0, e0, initial_velocities(space0, res0.x, ev)),
+                   "fit_before": _free_run(ev, fit_idx, c0, e0, initial_states(space0, res0.x, ev)),
                    "fit_after": final_free}
     log(f"done: {diag.named}; unexplained {[u['dof'] for u in unexplained]}")
     if out_dir is not None:
@@ -952,6 +996,10 @@ def _nrmse_summary(ev: Evaluator, hold_idx: Sequence[int], windows: dict[int, tu
 
 
 def _free_run(ev: Evaluator, idx: Sequence[int], c: Coefficients, e: Effects,
-              nu0: dict[int, np.ndarray] | None = None) -> dict[int, np.ndarray | None]:
-    jobs = [Job(i, c, e, None, (nu0 or {}).get(i), anchor=False) for i in idx]
+              x0: dict[int, np.ndarray] | None = None) -> dict[int, np.ndarray | None]:
+    """Free-run (no anchors) simulations from the initial states ``x0`` (rec -> (12,); else the recording's
+    measured start)."""
+    x0 = x0 or {}
+    jobs = [Job(i, c, e, x0[i][:6] if i in x0 else None, x0[i][6:] if i in x0 else None, anchor=False)
+            for i in idx]
     return dict(zip(idx, ev.run(jobs), strict=True))

@@ -19,6 +19,7 @@ from .batch import Evaluator, Prepared, SimulatorFactory, prepare
 from .common import STATE_INDEX, load_recordings, wrap
 from .lm import LMResult, Problem, effective_samples, intervals, levenberg_marquardt, run_one
 from .params import (
+    INIT_STATE,
     THESIS_COEFFICIENTS,
     ParamDef,
     ParamSpace,
@@ -28,7 +29,9 @@ from .params import (
     parse_param_names,
 )
 
-INIT_COMPONENTS = ("u", "v", "w", "q", "r")
+INIT_COMPONENTS = INIT_STATE  # every state at the start of a recording is estimated
+# unmeasured components that cannot influence any residual (position does not enter the dynamics)
+_NO_INFLUENCE = frozenset({"x", "y"})
 
 
 @dataclass
@@ -70,7 +73,7 @@ class FitResult:
     nrmse: dict[str, dict[str, float]]  # free-run simulation, per recording and channel
     ci_method: str
     selection: dict[str, Any] = field(default_factory=dict)
-    initial_velocities: dict[str, dict[str, float]] = field(default_factory=dict)
+    initial_states: dict[str, dict[str, float]] = field(default_factory=dict)  # estimated, eta then nu
     wall_time_s: float = 0.0
 
     def as_dict(self) -> dict[str, Any]:
@@ -87,7 +90,7 @@ class FitResult:
             "nrmse": self.nrmse,
             "ci_method": self.ci_method,
             "selection": self.selection,
-            "initial_velocities": self.initial_velocities,
+            "initial_states": self.initial_states,
             "wall_time_s": self.wall_time_s,
         }
 
@@ -137,14 +140,22 @@ def make_evaluator(
 
 
 def init_defs(ev: Evaluator, recs: Sequence[int], free_initial: bool | None) -> list[ParamDef]:
+    """The initial state of every recording as parameters: each measured component (from the first samples
+    or the sidecar's initial_state) with its measurement as a prior, each unmeasured one free (x, y only when
+    measured: position enters nothing else). ``free_initial=False``: none (the start is held at the
+    measurement, for comparison only)."""
     out = []
+    if free_initial is False:
+        return out
     for i in recs:
         p: Prepared = ev.recs[i]
-        if free_initial is False or (free_initial is None and p.init_known):
-            continue
-        for c in INIT_COMPONENTS:
-            if c in p.unmeasured_nu0:
-                out.append(init_param(c, i, p.name, float(p.nu0[("u", "v", "w", "p", "q", "r").index(c)])))
+        start = np.concatenate([p.eta0, p.nu0])
+        for k, c in enumerate(INIT_COMPONENTS):
+            if c in p.prior:
+                mu, sd = p.prior[c]
+                out.append(init_param(c, i, p.name, float(start[k]), prior=mu, prior_sigma=sd))
+            elif c not in _NO_INFLUENCE:
+                out.append(init_param(c, i, p.name, float(start[k])))
     return out
 
 
@@ -180,14 +191,16 @@ def select_coefficients(
     _, R, piv = scipy.linalg.qr(J, mode="economic", pivoting=True)
     d = np.abs(np.diag(R))
     chosen: list[str] = []
-    for k, j in enumerate(piv):
+    # R has min(rows, columns) diagonal entries: with fewer residuals than coefficients (a sparse recording) only
+    # that many can be independent at all
+    for k in range(min(len(d), len(piv))):
         if k >= max_params or d[k] < min_r or d[k] < rel * d[0]:
             break
-        chosen.append(candidates[j])
+        chosen.append(candidates[piv[k]])
     info = {
         "method": "pivoted QR of the sensitivity to a 100 % change of each coefficient (sigma units)",
         "sensitivity": {c: float(norms[i]) for i, c in enumerate(candidates)},
-        "independent_sensitivity": {candidates[j]: float(d[k]) for k, j in enumerate(piv)},
+        "independent_sensitivity": {candidates[piv[k]]: float(d[k]) for k in range(min(len(d), len(piv)))},
         "threshold": min_r,
         "selected": chosen,
     }
@@ -301,20 +314,25 @@ def nrmse(ev: Evaluator, states: dict[int, np.ndarray | None], recs: Sequence[in
 
 
 def free_run_states(ev: Evaluator, recs: Sequence[int], coefficients: Coefficients, effects: Effects,
-                    nu0: dict[int, np.ndarray] | None = None) -> dict[int, np.ndarray | None]:
+                    x0: dict[int, np.ndarray] | None = None) -> dict[int, np.ndarray | None]:
+    """Free-run (no anchors) simulation of recordings from the initial states ``x0`` (rec -> (12,))."""
     from .batch import Job
 
-    jobs = [Job(r, coefficients, effects, None, (nu0 or {}).get(r), anchor=False) for r in recs]
+    x0 = x0 or {}
+    jobs = [Job(r, coefficients, effects, x0[r][:6] if r in x0 else None, x0[r][6:] if r in x0 else None,
+                anchor=False) for r in recs]
     res = ev.run(jobs)
     return dict(zip(recs, res, strict=True))
 
 
-def initial_velocities(space: ParamSpace, x: np.ndarray, ev: Evaluator) -> dict[int, np.ndarray]:
+def initial_states(space: ParamSpace, x: np.ndarray, ev: Evaluator) -> dict[int, np.ndarray]:
+    """The estimated initial state (12,) (eta then nu) of every recording with initial-state parameters."""
     out: dict[int, np.ndarray] = {}
+    vals = space.native(x)
     for i, d in enumerate(space.defs):
         if d.kind == "init" and d.rec is not None:
-            v = out.setdefault(d.rec, ev.recs[d.rec].nu0.copy())
-            v[("u", "v", "w", "p", "q", "r").index(d.key)] = space.native(x)[i]
+            v = out.setdefault(d.rec, np.concatenate([ev.recs[d.rec].eta0, ev.recs[d.rec].nu0]))
+            v[INIT_STATE.index(d.key)] = vals[i]
     return out
 
 
@@ -341,8 +359,8 @@ def fit(
             default: the coefficients the data excite (pivoted-QR sensitivity selection).
         effects: effects held in the model (their parameters can be named in ``params`` to fit them).
         segment: multiple-shooting segment length in s (None: one simulation per recording).
-        free_initial: estimate unmeasured initial velocities per recording (default: where the sidecar
-            has no initial_state).
+        free_initial: estimate every recording's initial state (default; measured components with their
+            measurement as a prior, unmeasured ones free); False holds it at the measurement.
     """
     import time
 
@@ -369,16 +387,17 @@ def fit(
     if not res.success:
         raise RuntimeError(f"fit failed: {res.message}")
     est, corr, cnames, warns, n_eff, method = summarize(prob, res)
-    c, e, _ = space.build(res.x, -1, np.zeros(6))
-    nu0 = initial_velocities(space, res.x, ev)
-    st = free_run_states(ev, idx, c, e, nu0)
+    c, e, _, _ = space.build(res.x, -1)
+    x0 = initial_states(space, res.x, ev)
+    st = free_run_states(ev, idx, c, e, x0)
     dof = max(prob.n - int(res.free.sum()), 1)
+    keep = [i for i, n in enumerate(cnames) if not n.startswith("init.")]  # nuisance starts: not reported here
+    corr, cnames = corr[np.ix_(keep, keep)], [cnames[i] for i in keep]
     return FitResult(
         coefficients=c, effects=e, parameters={k: v for k, v in est.items() if not k.startswith("init.")},
         correlation=corr, correlation_names=cnames, warnings=warns, cost=res.cost, n_residuals=prob.n,
         n_effective=n_eff, reduced_chi2=2 * res.cost / dof, nrmse=nrmse(ev, st, idx), ci_method=method,
         selection=selection,
-        initial_velocities={ev.recs[r].name: dict(zip(("u", "v", "w", "p", "q", "r"), v.tolist(), strict=True))
-                            for r, v in nu0.items()},
+        initial_states={ev.recs[r].name: dict(zip(INIT_STATE, v.tolist(), strict=True)) for r, v in x0.items()},
         wall_time_s=time.perf_counter() - t0,
     )

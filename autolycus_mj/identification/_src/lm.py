@@ -35,18 +35,25 @@ class Block:
 class Problem:
     """Residuals of a parameter space on some prepared recordings (in units of each channel's noise)."""
 
-    def __init__(self, ev: Evaluator, space: ParamSpace, recs: Sequence[int], *, anchor: bool = True) -> None:
+    def __init__(self, ev: Evaluator, space: ParamSpace, recs: Sequence[int], *, anchor: bool = True,
+                 t_max: float | None = None) -> None:
         self.ev, self.space, self.recs, self.anchor = ev, space, list(recs), anchor
         self.blocks: list[Block] = []
         row = 0
         for r in self.recs:
             p = ev.recs[r]
             for c in p.channels:
-                m = np.flatnonzero(np.isfinite(p.y[:, STATE_INDEX[c]]))
+                ok = np.isfinite(p.y[:, STATE_INDEX[c]])
+                if t_max is not None:
+                    ok &= p.t <= t_max + 1e-9
+                m = np.flatnonzero(ok)
                 self.blocks.append(Block(r, c, slice(row, row + len(m)), m))
                 row += len(m)
-        self.n = row
-        self.w = np.ones(row)  # per-residual weight (per-channel variance re-weighting in the diagnosis)
+        self.n_data = row
+        # prior rows (measured initial states) after the data rows; their Jacobian is analytic
+        self.prior_rows = slice(row, row + int(space.prior_idx.size))
+        self.n = row + int(space.prior_idx.size)
+        self.w = np.ones(self.n)  # per-residual weight (per-channel variance re-weighting in the diagnosis)
 
     def set_block_weights(self, weights: dict[tuple[int, str], float]) -> None:
         for b in self.blocks:
@@ -66,11 +73,11 @@ class Problem:
         out = []
         for r in self.recs if recs is None else recs:
             p = self.ev.recs[r]
-            c, e, nu = self.space.build(x, r, p.nu0)
-            out.append(Job(r, c, e, None, nu, self.anchor))
+            c, e, eta, nu = self.space.build(x, r, p.eta0, p.nu0)
+            out.append(Job(r, c, e, eta, nu, self.anchor))
         return out
 
-    def residual(self, states: dict[int, np.ndarray | None]) -> np.ndarray | None:
+    def residual(self, states: dict[int, np.ndarray | None], x: np.ndarray) -> np.ndarray | None:
         r = np.empty(self.n)
         for b in self.blocks:
             s = states.get(b.rec)
@@ -82,6 +89,7 @@ class Problem:
             if b.channel in ANGLES:
                 d = wrap(d)
             r[b.rows] = d / p.sigma[b.channel]
+        r[self.prior_rows] = self.space.prior_residual(x)
         if not np.all(np.isfinite(r)):
             return None
         return r * self.w
@@ -93,10 +101,10 @@ class Problem:
         res = yield jobs
         out = []
         k = 0
-        for _ in xs:
+        for x in xs:
             st = {r: res[k + i] for i, r in enumerate(self.recs)}
             k += len(self.recs)
-            out.append(self.residual(st))
+            out.append(self.residual(st, x))
         return out
 
     def states_at(self, x: np.ndarray) -> Generator[Request, list, dict[int, np.ndarray | None]]:
@@ -139,6 +147,11 @@ class Problem:
                     if b.channel in ANGLES:
                         d = wrap(d)
                     J[b.rows, j] = (d / p.sigma[b.channel] * self.w[b.rows] - r0[b.rows]) / h
+        sp_idx = list(sp.prior_idx)
+        for j, _, _ in plan:
+            if j in sp_idx:
+                k_ = sp_idx.index(j)
+                J[self.prior_rows.start + k_, j] = sp.prior_w[k_] * self.w[self.prior_rows.start + k_]
         return J
 
 

@@ -6,8 +6,9 @@ of every parameter; bounds, finite-difference steps and confidence intervals are
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -44,12 +45,16 @@ EFFECT_SPEC: dict[str, tuple[float, float, float, float, float]] = {
     "cg_offset.dy": (-0.03, 0.03, 0.002, 0.002, 1e-5),
     "cg_offset.dz": (-0.03, 0.03, 0.002, 0.003, 1e-5),
 }
-# initial velocity of one recording: (bound, scale, fd)
+# initial state of one recording: (half-range around the start, scale, fd), SI
 INIT_SPEC: dict[str, tuple[float, float, float]] = {
+    "x": (50.0, 0.1, 1e-3), "y": (50.0, 0.1, 1e-3), "z": (20.0, 0.05, 1e-4),
+    "phi": (0.6, 0.01, 1e-5), "theta": (0.6, 0.01, 1e-5), "psi": (math.pi, 0.01, 1e-5),
     "u": (1.0, 0.05, 1e-4), "v": (1.0, 0.05, 1e-4), "w": (1.0, 0.05, 1e-4),
     "p": (2.0, 0.05, 1e-4), "q": (2.0, 0.05, 1e-4), "r": (2.0, 0.05, 1e-4),
 }
+_ETA = ("x", "y", "z", "phi", "theta", "psi")
 _NU = ("u", "v", "w", "p", "q", "r")
+INIT_STATE = _ETA + _NU
 
 
 @dataclass(frozen=True)
@@ -66,6 +71,10 @@ class ParamDef:
     typical: float  # plausible size of a change (used to judge whether the data are sensitive to it)
     neutral: float | None = None  # the value meaning "effect absent"
     rec: int | None = None  # recording index for "init"
+    # a measurement of the parameter (an initial state from the recording or the sidecar): a prior residual
+    # (value - prior) / prior_sigma joins the fit; None: the parameter is free (an unmeasured initial state)
+    prior: float | None = None
+    prior_sigma: float | None = None
 
     @property
     def effect(self) -> str:
@@ -105,9 +114,26 @@ def effect_param(name: str, start: float | None = None, *, z_max: float | None =
     return ParamDef(name, "effect", float(np.clip(s0, lo, hi)), lo, hi, scale, fd, typical, neutral)
 
 
-def init_param(component: str, rec: int, rec_name: str, start: float = 0.0) -> ParamDef:
+def init_param(component: str, rec: int, rec_name: str, start: float = 0.0, *, prior: float | None = None,
+               prior_sigma: float | None = None) -> ParamDef:
+    """One component of a recording's initial state (``component`` in eta then nu, SNAME), with the
+    measurement of it (where there is one) as a prior of standard deviation ``prior_sigma``."""
+    if component not in INIT_SPEC:
+        raise KeyError(f"unknown state component {component!r}; known: {list(INIT_SPEC)}")
     b, s, fd = INIT_SPEC[component]
-    return ParamDef(f"init.{component}@{rec_name}", "init", float(start), -b, b, s, fd, s, None, rec)
+    centre = float(start) if prior is None else float(prior)
+    lo, hi = centre - b, centre + b
+    if prior is not None and prior_sigma is not None:
+        if not (math.isfinite(prior_sigma) and prior_sigma > 0):
+            raise ValueError(f"init.{component}@{rec_name}: prior sigma {prior_sigma!r} must be positive")
+        s = max(min(s, 3.0 * prior_sigma), 1e-6)
+        fd = min(fd, 0.1 * s)
+    return ParamDef(f"init.{component}@{rec_name}", "init", float(np.clip(start, lo, hi)), lo, hi, s, fd, s, None,
+                    rec, None if prior is None else float(prior), None if prior_sigma is None else float(prior_sigma))
+
+
+def with_start(d: ParamDef, start: float) -> ParamDef:
+    return replace(d, start=float(np.clip(start, d.lower, d.upper)))
 
 
 class ParamSpace:
@@ -130,6 +156,15 @@ class ParamSpace:
         self.lower = (np.array([d.lower for d in defs]) - self.start) / self.scale
         self.upper = (np.array([d.upper for d in defs]) - self.start) / self.scale
         self.fd = np.array([d.fd for d in defs]) / self.scale
+        # prior residual rows: (native - prior) / prior_sigma = (x - mu) * scale / sigma in normalised x
+        self.prior_idx = np.array([i for i, d in enumerate(defs) if d.prior is not None and d.prior_sigma], int)
+        self.prior_mu = np.array([(defs[i].prior - defs[i].start) / defs[i].scale for i in self.prior_idx])  # type: ignore[operator]
+        self.prior_w = np.array([defs[i].scale / defs[i].prior_sigma for i in self.prior_idx])  # type: ignore[operator]
+
+    def prior_residual(self, x: np.ndarray) -> np.ndarray:
+        if self.prior_idx.size == 0:
+            return np.zeros(0)
+        return (np.asarray(x, dtype=float)[self.prior_idx] - self.prior_mu) * self.prior_w
 
     def __len__(self) -> int:
         return len(self.defs)
@@ -148,22 +183,31 @@ class ParamSpace:
         d = self.defs[i]
         return d.kind != "init" or d.rec == rec
 
-    def build(self, x: np.ndarray, rec: int, nu0: np.ndarray) -> tuple[Coefficients, Effects, np.ndarray | None]:
+    def build(
+        self, x: np.ndarray, rec: int, eta0: np.ndarray | None = None, nu0: np.ndarray | None = None
+    ) -> tuple[Coefficients, Effects, np.ndarray | None, np.ndarray | None]:
+        """(coefficients, effects, initial eta, initial nu) of recording ``rec``; the initial state is None
+        where the space holds no initial-state parameter of it (the recording's own start is used)."""
         v = self.native(x)
         coef: dict[str, float] = {}
         eff = {k: dict(p) for k, p in self.base_effects.as_dict().items()}
-        nu = None
+        eta = nu = None
         for d, val in zip(self.defs, v, strict=True):
             if d.kind == "coef":
                 coef[d.name] = float(val)
             elif d.kind == "effect":
                 eff.setdefault(d.effect, {})[d.key] = float(val)
             elif d.rec == rec:
-                if nu is None:
-                    nu = np.array(nu0, dtype=float)
-                nu[_NU.index(d.key)] = float(val)
+                if d.key in _NU:
+                    if nu is None:
+                        nu = np.zeros(6) if nu0 is None else np.array(nu0, dtype=float)
+                    nu[_NU.index(d.key)] = float(val)
+                else:
+                    if eta is None:
+                        eta = np.zeros(6) if eta0 is None else np.array(eta0, dtype=float)
+                    eta[_ETA.index(d.key)] = float(val)
         c = self.base_coefficients.replace(**coef) if coef else self.base_coefficients
-        return c, Effects.from_dict(eff), nu
+        return c, Effects.from_dict(eff), eta, nu
 
     def values(self, x: np.ndarray) -> dict[str, float]:
         return dict(zip(self.names, self.native(x).tolist(), strict=True))

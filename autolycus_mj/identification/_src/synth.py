@@ -2,7 +2,7 @@
 
 The truth (effects and their parameters, and any force outside the effect library) is returned separately
 and written to ``DIR/truth/truth.json``, which the diagnosis never reads: the recordings' sidecars hold only
-what a real logger would know (ballast, initial state, sample rate, maneuver name).
+what a real logger would know (ballast, sample rate, maneuver name); the true initial states are truth too.
 """
 
 from __future__ import annotations
@@ -343,7 +343,7 @@ def synthesize_campaign(
     coefficients: str | Coefficients = "final",
     vehicle: Vehicle | None = None,
     unknown: str | tuple[str, Mapping[str, float]] | None = None,
-    initial_state: bool = True,
+    initial_state: bool = False,
     depth_hold: bool | float = False,
 ) -> Campaign:
     """Recordings of maneuvers from the model with ``effects`` concealed (and optionally a force outside the
@@ -353,7 +353,9 @@ def synthesize_campaign(
     0.01 s, so the fitted model never matches the data by construction). ``holdout``: a second realisation of
     every maneuver (other amplitudes, timing, heading, noise) for held-out scoring. ``depth_hold``: True puts
     every unballasted maneuver without vertical thrust on a depth controller at its start depth; a number
-    starts them all at that depth and holds it (a campaign that never changes depth).
+    starts them all at that depth and holds it (a campaign that never changes depth). The true initial states
+    go to the truth (``truth["initial_states"]``), not to the sidecars: a real logger does not know them
+    (``initial_state=True`` writes them into the sidecars too, as a measurement, for tests of that path).
     """
     vehicle = vehicle if vehicle is not None else load_vehicle()
     coeffs = vehicle.coefficients(coefficients) if isinstance(coefficients, str) else coefficients
@@ -379,6 +381,7 @@ def synthesize_campaign(
     if holdout:
         sets.append(("holdout", [hold(MANEUVERS[m](rng)) for m in maneuvers]))
     out: dict[str, list[Recording]] = {}
+    true_starts: dict[str, dict[str, list[float]]] = {}
     for label, mans in sets:
         sims = simulate_maneuvers(mans, coefficients=coeffs, effects=eff, vehicle=vehicle, rate=rate, dt=dt,
                                   unknown=extra)
@@ -394,13 +397,15 @@ def synthesize_campaign(
                                     "rate_hz": rate, "synthetic": True}
             if initial_state:
                 meta["initial_state"] = {"eta": list(m.eta0), "nu": [0.0] * 6}
-            recs.append(Recording(t, c, ch, meta, {}, m.name + (f"_{label}" if label else "")))
+            name = m.name + (f"_{label}" if label else "")
+            true_starts[name] = {"eta": [float(v) for v in s[0, :6]], "nu": [float(v) for v in s[0, 6:]]}
+            recs.append(Recording(t, c, ch, meta, {}, name))
         out[label] = recs
     truth = {
         "effects": eff.as_dict(),
         "unknown": {"name": unknown_spec[0], "parameters": dict(unknown_spec[1])} if unknown_spec else None,
         "coefficients": coefficients if isinstance(coefficients, str) else coeffs.as_dict(),
         "maneuvers": list(maneuvers), "channels": list(channels), "rate_hz": rate, "noise": sig, "seed": seed,
-        "world_dt": dt, "depth_hold": depth_hold,
+        "world_dt": dt, "depth_hold": depth_hold, "initial_states": true_starts,
     }
     return Campaign(out[""], out.get("holdout", []), truth)
