@@ -193,8 +193,18 @@ def test_smoke_training_learns(smoke_run) -> None:
 
 def test_run_directory_contents(smoke_run) -> None:
     run = smoke_run.run_dir
-    for name in ("config.json", "model.zip", "vecnormalize.pkl", "metadata.json", "checkpoints/last.zip"):
+    names = ("status.json", "config.json", "policy.json", "policy.safetensors", "metadata.json",
+             "checkpoints/last.json", "checkpoints/last.safetensors")
+    for name in names:
         assert (run / name).is_file(), name
+    assert not [p for p in run.rglob("*") if p.suffix in (".zip", ".pkl")]  # nothing pickled
+    status = json.loads((run / "status.json").read_text())
+    assert status["status"] == "completed" and set(status["files"]) == set(names) - {"status.json"}
+    spec = json.loads((run / "policy.json").read_text())
+    assert spec["policy"]["net_arch"] == [32, 32] and spec["env_id"] == DEPTH
+    assert spec["obs_normalization"]["count"] > SMOKE["total_timesteps"]  # VecNormalize's running count
+    assert spec["reward_normalization"]["gamma"] == SMOKE["gamma"]
+    assert spec["provenance"]["seed"] == 7 and spec["provenance"]["config"]["env_kwargs"] == SMOKE_ENV
     meta = json.loads((run / "metadata.json").read_text())
     assert meta["env_id"] == DEPTH and meta["seed"] == 7 and meta["status"] == "completed"
     assert meta["timesteps"] >= SMOKE["total_timesteps"]
@@ -219,8 +229,8 @@ def test_saved_model_reloads_and_acts_deterministically(smoke_run) -> None:
     single, _ = loaded.predict(obs[0])
     assert single.shape == (4,)
     np.testing.assert_allclose(single, a1[0], atol=1e-6)
-    # the same through model.zip, and through the env id stored in the run (no env_id given)
-    np.testing.assert_array_equal(load_policy(str(smoke_run.run_dir / "model.zip")).predict(obs)[0], a1)
+    # the same through policy.json, and through the env id stored in the run (no env_id given)
+    np.testing.assert_array_equal(load_policy(str(smoke_run.run_dir / "policy.json")).predict(obs)[0], a1)
     # normalisation matters: the raw-obs policy would act differently
     raw, _ = smoke_run.model.predict(obs, deterministic=True)
     assert not np.allclose(raw, a1)
@@ -229,18 +239,25 @@ def test_saved_model_reloads_and_acts_deterministically(smoke_run) -> None:
 def test_model_for_the_other_task_is_refused(smoke_run, tmp_path: Path) -> None:
     import shutil
 
-    from autolycus_mj.training.policies import PolicyLoadError, load_policy
+    from autolycus_mj.training.policies import PolicyLoadError, export_policy, load_policy
 
     with pytest.raises(PolicyLoadError, match=r"trained for Autolycus-Depth-v0, not Autolycus-Heading-v0"):
         load_policy(str(smoke_run.run_dir), HEADING)
-    # metadata claiming the other task: the space check catches it
+    # a run file edited after the run: the manifest in status.json catches it
     fake = tmp_path / "fake"
     shutil.copytree(smoke_run.run_dir, fake)
     meta = json.loads((fake / "metadata.json").read_text())
     meta["env_id"] = HEADING
     (fake / "metadata.json").write_text(json.dumps(meta))
-    with pytest.raises(PolicyLoadError, match=r"does not fit Autolycus-Heading-v0: observation shape \(15,\)"):
+    with pytest.raises(PolicyLoadError, match=r"metadata.json differs from the manifest in status.json"):
         load_policy(str(fake))
+    # an exported spec claiming the other task: the space check catches it
+    export_policy(smoke_run.run_dir, tmp_path / "exp")
+    spec = json.loads((tmp_path / "exp.json").read_text())
+    spec["env_id"] = HEADING
+    (tmp_path / "exp.json").write_text(json.dumps(spec))
+    with pytest.raises(PolicyLoadError, match=r"does not fit Autolycus-Heading-v0: observation shape \(15,\)"):
+        load_policy(str(tmp_path / "exp.json"))
 
 
 def test_missing_model_files_raise(tmp_path: Path, smoke_run) -> None:
@@ -252,13 +269,16 @@ def test_missing_model_files_raise(tmp_path: Path, smoke_run) -> None:
         load_policy(str(tmp_path / "nope.zip"), DEPTH)
     run = tmp_path / "run"
     shutil.copytree(smoke_run.run_dir, run)
-    (run / "model.zip").unlink()
-    with pytest.raises(FileNotFoundError, match="model file not found"):
+    (run / "policy.safetensors").unlink()
+    with pytest.raises(PolicyLoadError, match=r"policy.safetensors is missing \(listed in status.json\)"):
         load_policy(str(run), DEPTH)
     bad = tmp_path / "bad.zip"
     bad.write_bytes(b"not a zip")
-    with pytest.raises(PolicyLoadError, match="cannot load a PPO model"):
+    with pytest.raises(PolicyLoadError, match=r"refusing to open .*bad.zip.*policy convert"):
         load_policy(str(bad), DEPTH)
+    (tmp_path / "bad.json").write_text("{not json")
+    with pytest.raises(PolicyLoadError, match=r"bad.json is not valid JSON"):
+        load_policy(str(tmp_path / "bad.json"), DEPTH)
     with pytest.raises(PolicyLoadError, match=r"unknown policy 'pdi'; did you mean 'pid'"):
         load_policy("pdi", DEPTH)
 
@@ -284,23 +304,29 @@ def test_interrupt_saves_a_loadable_checkpoint(tmp_path: Path) -> None:
     out = tmp_path / "interrupted"
     with pytest.raises(KeyboardInterrupt):
         train(cfg, out, progress=False, verbose=0, callbacks=[InterruptAfter(1_000)])
-    ck = out / "checkpoints" / "last.zip"
-    assert ck.is_file() and (out / "checkpoints" / "last_vecnormalize.pkl").is_file()
+    ck = out / "checkpoints" / "last.json"
+    assert ck.is_file() and (out / "checkpoints" / "last.safetensors").is_file()
     meta = json.loads((out / "metadata.json").read_text())
     assert meta["status"] == "interrupted" and 1_000 <= meta["timesteps"] < 2_000
-    pol = load_policy(str(ck), DEPTH)
+    status = json.loads((out / "status.json").read_text())
+    assert status["status"] == "interrupted" and "checkpoints/last.safetensors" in status["files"]
+    assert not (out / "policy.json").exists() and not (out / ".lock").read_text()  # lock released
+    pol = load_policy(str(ck), DEPTH)  # the checkpoint of a finished (interrupted) run loads ...
     obs = gymnasium.make(DEPTH).reset(seed=1)[0]
     a, _ = pol.predict(obs)
     assert a.shape == (4,) and np.all(np.abs(a) <= 1)
-    np.testing.assert_array_equal(load_policy(str(out), DEPTH).predict(obs)[0], a)
+    from autolycus_mj.training.policies import PolicyLoadError
+
+    with pytest.raises(PolicyLoadError, match=r"is not completed \(status 'interrupted'.*checkpoints/last.json"):
+        load_policy(str(out), DEPTH)  # ... but the run itself is not a completed one
 
 
 def test_periodic_checkpoint_written_during_training(smoke_run) -> None:
     from autolycus_mj.training.policies import load_policy
 
-    # checkpoint_freq = 3200 in the smoke run: last.zip is rewritten during training (and equals the final
+    # checkpoint_freq = 3200 in the smoke run: last.json is rewritten during training (and equals the final
     # model here, since the run ends on a checkpoint boundary)
-    pol = load_policy(str(smoke_run.run_dir / "checkpoints" / "last.zip"), DEPTH)
+    pol = load_policy(str(smoke_run.run_dir / "checkpoints" / "last.json"), DEPTH)
     obs = gymnasium.make(DEPTH).reset(seed=3)[0]
     assert np.all(np.isfinite(pol.predict(obs)[0]))
 
@@ -322,7 +348,8 @@ def test_shipped_policies_load_and_act_in_bounds(env_id: str) -> None:
         assert np.all(a >= -1) and np.all(a <= 1)
         obs, *_ = venv.step(a)
     assert pol.obs_mean is not None  # normalisation statistics shipped and applied
-    assert (SHIPPED_DIR / f"{SHIPPED[env_id]}_ppo.zip").stat().st_size < 400_000
+    assert (SHIPPED_DIR / f"{SHIPPED[env_id]}_ppo.safetensors").stat().st_size < 400_000
+    assert not list(SHIPPED_DIR.glob("*.zip")) and not list(SHIPPED_DIR.glob("*.pkl"))
     # registered in the envs registry for `autolycus-mj evaluate --policy ppo`
     np.testing.assert_array_equal(get_policy("ppo", env_id).predict(obs)[0], pol.predict(obs)[0])
 
@@ -331,7 +358,7 @@ def test_shipped_policy_refuses_other_task() -> None:
     from autolycus_mj.training.policies import SHIPPED_DIR, PolicyLoadError, load_policy
 
     with pytest.raises(PolicyLoadError, match="trained for Autolycus-Depth-v0, not Autolycus-Heading-v0"):
-        load_policy(str(SHIPPED_DIR / "depth_ppo.zip"), HEADING)
+        load_policy(str(SHIPPED_DIR / "depth_ppo.json"), HEADING)
 
 
 def test_classical_names_delegate_to_envs_controllers() -> None:

@@ -1,4 +1,5 @@
-"""``autolycus-mj train`` and ``autolycus-mj compare`` (registered by ``autolycus_mj.cli``; imports stay cheap)."""
+"""``autolycus-mj train``, ``compare`` and ``policy convert`` (registered by ``autolycus_mj.cli``; imports stay
+cheap)."""
 
 from __future__ import annotations
 
@@ -16,17 +17,21 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="train a PPO controller on an Autolycus task",
         description="Train PPO (stable-baselines3) on the batched vector env. Hyperparameters come from "
         "training/hyperparams.toml (table per env id), then --config FILE, then the flags below. The run "
-        "directory gets config.json, model.zip, vecnormalize.pkl, metadata.json and checkpoints/; Ctrl-C saves "
-        "the model and a checkpoint before exiting.",
+        "folder gets status.json (running/completed/interrupted/failed + a manifest of file hashes), config.json, "
+        "policy.json + policy.safetensors, metadata.json and checkpoints/; it is locked while written. Ctrl-C "
+        "saves a checkpoint (checkpoints/last.json) before exiting. total_timesteps is rounded up to whole "
+        "rollouts (n_envs x n_steps).",
     )
     p.add_argument("--env", required=True, help="env id, e.g. Autolycus-Depth-v0 or Autolycus-Heading-v0")
     p.add_argument("--config", type=Path, help="TOML file with a table for the env id (merged over the defaults)")
     p.add_argument("--timesteps", type=int, help="total timesteps (overrides the config)")
     p.add_argument("--seed", type=int, help="training seed (default: drawn, printed and stored)")
     p.add_argument("--n-envs", type=int, help="vehicles simulated side by side (overrides the config)")
-    p.add_argument("--out", type=Path, help="run directory (default: runs/<env id>-<date>-<time>)")
+    p.add_argument("--out", type=Path, help="run folder (default: runs/<env id>-<date>-<time>)")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace a finished run in --out (and an existing --export file)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    p.add_argument("--export", type=Path, help="also export the trained policy as FILE.zip + FILE.json")
+    p.add_argument("--export", type=Path, help="also export the trained policy as FILE.json + FILE.safetensors")
     p.add_argument("--debug", action="store_true", help="show tracebacks")
     p.set_defaults(func=_train)
 
@@ -47,6 +52,26 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     c.add_argument("--debug", action="store_true", help="show tracebacks")
     c.set_defaults(func=_compare)
 
+    pol = subparsers.add_parser("policy", help="policy files: convert an old pickled policy you trust",
+                                description="Policy file tools.")
+    psub = pol.add_subparsers(dest="policy_command", metavar="ACTION", required=True)
+    cv = psub.add_parser(
+        "convert",
+        help="convert an SB3 .zip / old run folder (pickled) to NEW.json + NEW.safetensors",
+        description="Convert a policy in the old pickled format (an SB3 .zip with its .json sidecar, an old run "
+        "folder with model.zip + vecnormalize.pkl, or its checkpoints/last.zip) to the safe format: NEW.safetensors "
+        "(weights) + NEW.json (spaces, architecture, normalisation, provenance). Opening a pickle runs any code it "
+        "holds, so this refuses without --trust-pickle: use it only on files you made or trust. The converted "
+        "policy is checked to give identical actions on 256 observations.",
+    )
+    cv.add_argument("old", type=Path, help="the SB3 .zip, or an old-format run folder")
+    cv.add_argument("--trust-pickle", action="store_true", help="I trust this file: unpickle it (runs its code)")
+    cv.add_argument("--out", type=Path, required=True, help="NEW: writes NEW.json + NEW.safetensors")
+    cv.add_argument("--env", help="env id, when the old files do not record it")
+    cv.add_argument("--overwrite", action="store_true", help="replace existing NEW files")
+    cv.add_argument("--debug", action="store_true", help="show tracebacks")
+    cv.set_defaults(func=_convert)
+
 
 def _train(args: argparse.Namespace) -> int:
     from .config import resolve_config
@@ -55,12 +80,18 @@ def _train(args: argparse.Namespace) -> int:
         args.env, args.config, {"total_timesteps": args.timesteps, "seed": args.seed, "n_envs": args.n_envs}
     )
     out = args.out or Path("runs") / f"{args.env.lower().replace('/', '-')}-{time.strftime('%Y%m%d-%H%M%S')}"
+    from .storage import check_output_dir, check_output_file, spec_paths
+
+    check_output_dir(out, overwrite=args.overwrite)  # before any work: a clear error, not one after training
+    for p in spec_paths(args.export) if args.export else ():
+        check_output_file(p, overwrite=args.overwrite)
     from .train import train
 
     try:
-        result = train(cfg, out, progress=not args.no_progress)
+        result = train(cfg, out, progress=not args.no_progress, overwrite=args.overwrite)
     except KeyboardInterrupt:
-        print(f"interrupted: model, statistics and checkpoint saved in {out}", file=sys.stderr)
+        print(f"interrupted: checkpoint saved as {out / 'checkpoints' / 'last.json'} (status 'interrupted')",
+              file=sys.stderr)
         return 130
     final = result.metadata["eval"].get("final")
     if final:
@@ -70,8 +101,21 @@ def _train(args: argparse.Namespace) -> int:
     if args.export:
         from .policies import export_policy
 
-        export_policy(out, args.export, cfg.env_id)
-        print(f"exported {Path(args.export).with_suffix('.zip')} (+ .json)")
+        export_policy(out, args.export, cfg.env_id, overwrite=args.overwrite)
+        print(f"exported {spec_paths(args.export)[0]} (+ .safetensors)")
+    return 0
+
+
+def _convert(args: argparse.Namespace) -> int:
+    from .legacy import convert_legacy
+
+    spec = convert_legacy(args.old, args.out, trust_pickle=args.trust_pickle, env_id=args.env,
+                          overwrite=args.overwrite)
+    from .storage import spec_paths
+
+    js, st = spec_paths(args.out)
+    print(f"converted {args.old} ({spec['env_id']}) -> {js} + {st.name}; identical actions on "
+          f"{spec['checked_observations']} observations")
     return 0
 
 

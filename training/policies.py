@@ -1,5 +1,9 @@
 """Load a controller by name: the shipped PPO policies, a saved training run, or a classical controller.
 
+PPO policies are read from ``NAME.safetensors`` + ``NAME.json`` (:mod:`.storage`): no file is unpickled, so
+opening a policy never runs code; SB3 ``.zip`` models and VecNormalize ``.pkl`` files are refused with the
+conversion command (``autolycus-mj policy convert OLD --trust-pickle --out NEW``) for files you trust.
+
 The one entry point is :func:`load_policy`. Every predictor it returns has the SB3 signature
 ``predict(obs, state=None, episode_start=None, deterministic=True) -> (action, state)`` and takes raw
 observations (one, or a batch): for PPO the saved VecNormalize observation statistics are applied inside.
@@ -12,23 +16,22 @@ nor stable-baselines3 until a PPO policy is actually loaded.
 from __future__ import annotations
 
 import difflib
+import hashlib
 import json
-import pickle
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from . import storage
+from .storage import LEGACY_SUFFIXES, PolicyLoadError
+
 __all__ = ["SHIPPED", "SHIPPED_DIR", "PPOPredictor", "PolicyLoadError", "export_policy", "load_policy"]
 
 SHIPPED_DIR = Path(__file__).with_name("policies")
-# env id -> file stem in SHIPPED_DIR: <stem>_ppo.zip (SB3 model) + <stem>_ppo.json (env id, obs statistics, ...)
+# env id -> file stem in SHIPPED_DIR: <stem>_ppo.safetensors (weights) + <stem>_ppo.json (spec, see storage.py)
 SHIPPED: dict[str, str] = {"Autolycus-Depth-v0": "depth", "Autolycus-Heading-v0": "heading"}
 CLASSICAL_FALLBACK = ("pid", "thesis", "thesis-bangbang", "random")
-
-
-class PolicyLoadError(ValueError):
-    """A policy name, file or run cannot be used for the requested task (the message says why)."""
 
 
 class PPOPredictor:
@@ -123,27 +126,6 @@ def _check_spaces(model_obs: Any, model_act: Any, env_id: str, where: str) -> No
         raise PolicyLoadError(f"{where} does not fit {env_id}: " + "; ".join(problems))
 
 
-def _load_sb3(zip_path: Path) -> Any:
-    from stable_baselines3 import PPO
-
-    if not zip_path.is_file():
-        raise FileNotFoundError(f"model file not found: {zip_path}")
-    try:
-        return PPO.load(str(zip_path), device="cpu")
-    except Exception as exc:  # a truncated or foreign zip
-        raise PolicyLoadError(f"cannot load a PPO model from {zip_path}: {exc}") from exc
-
-
-def _load_vecnormalize_stats(pkl_path: Path) -> dict[str, Any] | None:
-    if not pkl_path.is_file():
-        return None
-    with pkl_path.open("rb") as f:
-        vn = pickle.load(f)  # a VecNormalize without its venv (SB3's own format; trusted run files only)
-    if not vn.norm_obs:
-        return None
-    return {"obs_mean": vn.obs_rms.mean, "obs_var": vn.obs_rms.var, "clip_obs": vn.clip_obs, "epsilon": vn.epsilon}
-
-
 def _check_env_id(stored: str | None, wanted: str | None, where: str) -> str:
     if stored is not None and wanted is not None and stored != wanted:
         raise PolicyLoadError(f"{where} was trained for {stored}, not {wanted}")
@@ -153,55 +135,48 @@ def _check_env_id(stored: str | None, wanted: str | None, where: str) -> str:
     return env_id
 
 
-def _from_sidecar(zip_path: Path, env_id: str | None) -> PPOPredictor:
-    """An exported policy: ``<stem>.zip`` with ``<stem>.json`` (env id, spaces, obs statistics)."""
-    sidecar = zip_path.with_suffix(".json")
-    meta = json.loads(sidecar.read_text()) if sidecar.is_file() else {}
-    env_id = _check_env_id(meta.get("env_id"), env_id, str(zip_path))
-    model = _load_sb3(zip_path)
-    _check_spaces(model.observation_space, model.action_space, env_id, str(zip_path))
-    stats = meta.get("obs_normalization") or {}
-    return PPOPredictor(model.policy, env_id=env_id, source=str(zip_path), **stats)
+def _from_spec(spec_path: Path, env_id: str | None) -> PPOPredictor:
+    """A predictor from ``<stem>.json`` + ``<stem>.safetensors`` (no pickle: see storage.py)."""
+    policy, spec = storage.load_policy_files(spec_path)
+    env_id = _check_env_id(spec["env_id"], env_id, str(spec_path))
+    _check_spaces(policy.observation_space, policy.action_space, env_id, str(spec_path))
+    return PPOPredictor(policy, env_id=env_id, source=str(spec_path), **(spec["_obs_stats"] or {}))
 
 
-def _from_run(run_dir: Path, env_id: str | None, which: str = "model") -> PPOPredictor:
-    from .train import BEST_MODEL, BEST_VECNORM, CHECKPOINT_DIR, CHECKPOINT_MODEL, CHECKPOINT_VECNORM, METADATA_FILE
-
-    files = {
-        "model": ("model.zip", "vecnormalize.pkl"),
-        "best": (f"{CHECKPOINT_DIR}/{BEST_MODEL}", f"{CHECKPOINT_DIR}/{BEST_VECNORM}"),
-        "last": (f"{CHECKPOINT_DIR}/{CHECKPOINT_MODEL}", f"{CHECKPOINT_DIR}/{CHECKPOINT_VECNORM}"),
-    }[which]
-    meta_path = run_dir / METADATA_FILE
-    stored = None
-    if meta_path.is_file():
-        stored = json.loads(meta_path.read_text()).get("env_id")
-    else:
-        cfg_path = run_dir / "config.json"
-        stored = json.loads(cfg_path.read_text()).get("env_id") if cfg_path.is_file() else None
-    env_id = _check_env_id(stored, env_id, f"run {run_dir}")
-    model = _load_sb3(run_dir / files[0])
-    _check_spaces(model.observation_space, model.action_space, env_id, f"run {run_dir}")
-    stats = _load_vecnormalize_stats(run_dir / files[1]) or {}
-    return PPOPredictor(model.policy, env_id=env_id, source=str(run_dir / files[0]), **stats)
+def _run_of(spec_path: Path) -> Path | None:
+    """The run folder a policy spec belongs to (its final policy or a checkpoint), if any."""
+    if (spec_path.parent / storage.STATUS_FILE).is_file():
+        return spec_path.parent
+    if spec_path.parent.name == storage.CHECKPOINT_DIR and (spec_path.parent.parent / storage.STATUS_FILE).is_file():
+        return spec_path.parent.parent
+    return None
 
 
 def load_path(path: str | Path, env_id: str | None = None) -> PPOPredictor:
-    """A PPO predictor from a run directory, a run's ``model.zip`` / checkpoint, or an exported ``.zip``."""
+    """A PPO predictor from a run folder (completed), a run's ``policy.json`` or checkpoint
+    (``checkpoints/last.json`` / ``best.json``, of a finished run), or an exported / shipped ``NAME.json``
+    (+ ``NAME.safetensors``). Pickled files (SB3 ``.zip``, ``.pkl``) are refused unopened."""
     p = Path(path)
     if p.is_dir():
-        return _from_run(p, env_id)
-    if not p.exists():
-        raise FileNotFoundError(f"no model at {p} (expected a run directory or a .zip model file)")
-    if p.name == "model.zip" and (p.parent / "metadata.json").is_file():
-        return _from_run(p.parent, env_id)
-    if p.parent.name == "checkpoints" and p.name in ("last.zip", "best.zip"):
-        return _from_run(p.parent.parent, env_id, which=p.stem)
-    return _from_sidecar(p, env_id)
+        storage.verify_run(p, need="completed")
+        return _from_spec(p / f"{storage.POLICY_STEM}.json", env_id)
+    if p.suffix in LEGACY_SUFFIXES:
+        if not p.exists():
+            raise FileNotFoundError(f"no model at {p} (expected a run folder or NAME.json + NAME.safetensors)")
+        raise storage.legacy_refusal(p)
+    spec_path, _ = storage.spec_paths(p)
+    if not spec_path.is_file():
+        raise FileNotFoundError(f"no model at {p} (expected a run folder or NAME.json + NAME.safetensors; "
+                                f"{spec_path} not found)")
+    run = _run_of(spec_path)
+    if run is not None:
+        storage.verify_run(run, need="completed" if spec_path.parent == run else "finished")
+    return _from_spec(spec_path, env_id)
 
 
 def _looks_like_path(name: str) -> bool:
-    return name.endswith(".zip") or "/" in name or "\\" in name or Path(name).exists()
+    suffixes = (".json", ".safetensors", *LEGACY_SUFFIXES)
+    return name.endswith(suffixes) or "/" in name or "\\" in name or Path(name).exists()
 
 
 def _classical_names() -> list[str]:
@@ -216,7 +191,8 @@ def load_policy(name: str, env_id: str | None = None) -> Any:
     """A predictor for ``env_id`` by name.
 
     ``name`` is ``"ppo"`` (the policy shipped in training/policies/ for ``env_id``), a path to a training run
-    (its directory, its ``model.zip``, ``checkpoints/last.zip`` / ``best.zip``) or to an exported ``.zip``, or a
+    (its folder, its ``policy.json``, ``checkpoints/last.json`` / ``best.json``) or to an exported ``NAME.json``
+    (+ ``NAME.safetensors``; SB3 ``.zip`` and pickles are refused, see ``autolycus-mj policy convert``), or a
     classical controller from ``autolycus_mj.envs.controllers`` (``"pid"``, ``"thesis"``, ``"thesis-bangbang"``,
     ``"random"``, ...). Raises :class:`PolicyLoadError` (a ValueError) for an unknown name, a model trained for
     another task or with other spaces, and FileNotFoundError for a missing model file.
@@ -229,10 +205,10 @@ def load_policy(name: str, env_id: str | None = None) -> Any:
 
             check_env_id(env_id)
             raise PolicyLoadError(f"no shipped PPO policy for {env_id} (shipped for: {', '.join(SHIPPED)})")
-        zip_path = SHIPPED_DIR / f"{SHIPPED[env_id]}_ppo.zip"
-        if not zip_path.is_file():
-            raise FileNotFoundError(f"shipped policy file missing: {zip_path} (reinstall, or train one)")
-        return _from_sidecar(zip_path, env_id)
+        spec_path = SHIPPED_DIR / f"{SHIPPED[env_id]}_ppo.json"
+        if not spec_path.is_file():
+            raise FileNotFoundError(f"shipped policy file missing: {spec_path} (reinstall, or train one)")
+        return _from_spec(spec_path, env_id)
     names = _classical_names()
     if name not in names:
         if _looks_like_path(name):
@@ -248,34 +224,47 @@ def load_policy(name: str, env_id: str | None = None) -> Any:
     return get_policy(name, env_id)
 
 
-def export_policy(source: str | Path, dest: str | Path, env_id: str | None = None) -> dict[str, Any]:
-    """Write a run's policy (its directory, model.zip or a checkpoint) as ``dest``.zip (the SB3 model file, copied)
-    plus ``dest``.json (env id, spaces, observation statistics, training provenance and config), the format of
-    the shipped policies; returns the sidecar dict."""
-    from .train import atomic_write_json, space_summary
-
+def export_policy(
+    source: str | Path, dest: str | Path, env_id: str | None = None, *, overwrite: bool = True
+) -> dict[str, Any]:
+    """Write a run's policy (its folder, ``policy.json`` or a checkpoint) as ``dest.safetensors`` + ``dest.json``
+    (the format of the shipped policies: spec with spaces, architecture, observation statistics, the run's
+    provenance and config); returns the spec. The source is verified first (a run must be completed or, for a
+    checkpoint, finished). ``overwrite=False`` refuses existing destination files; a destination that is one of
+    the source's files is always refused."""
     src = Path(source)
     pred = load_path(src, env_id)
-    run_dir = src if src.is_dir() else (src.parent.parent if src.parent.name == "checkpoints" else src.parent)
-    zip_src = Path(pred.source)
-    dest = Path(dest).with_suffix(".zip")
-    dest.parent.mkdir(parents=True, exist_ok=True)
-    tmp = dest.with_name(f".{dest.stem}.tmp.zip")
-    tmp.write_bytes(zip_src.read_bytes())
-    tmp.replace(dest)
-    meta_path = run_dir / "metadata.json"
-    run_meta = json.loads(meta_path.read_text()) if meta_path.is_file() else {}
-    sidecar = {
-        "env_id": pred.env_id,
-        "algorithm": "PPO",
-        "observation_space": space_summary(pred.observation_space),
-        "action_space": space_summary(pred.action_space),
-        "obs_normalization": pred.stats(),
-        "trained": {k: run_meta.get(k) for k in ("seed", "timesteps", "wall_time_s", "versions", "status")},
-        "config": json.loads((run_dir / "config.json").read_text()) if (run_dir / "config.json").is_file() else None,
-    }
-    atomic_write_json(dest.with_suffix(".json"), sidecar)
-    return sidecar
+    src_spec, src_weights = storage.spec_paths(pred.source)
+    if Path(dest).suffix in LEGACY_SUFFIXES:
+        raise ValueError(f"export destination {dest}: give NAME (written as NAME.json + NAME.safetensors), "
+                         f"not a {Path(dest).suffix} file")
+    spec_path, weights_path = storage.spec_paths(dest)
+    for out in (spec_path, weights_path):
+        if out.resolve() in (src_spec.resolve(), src_weights.resolve()):
+            raise ValueError(f"export destination {out} is the source policy's own file; choose another name")
+        if out.is_dir():
+            raise ValueError(f"export destination {out} is a folder, not a file")
+        if out.exists() and not overwrite:
+            raise ValueError(f"export destination {out} exists; pass --overwrite to replace it")
+    spec = json.loads(src_spec.read_text(encoding="utf-8"))
+    run = _run_of(src_spec)
+    if run is not None:
+        meta_path = run / storage.METADATA_FILE
+        run_meta = json.loads(meta_path.read_text()) if meta_path.is_file() else {}
+        spec["provenance"]["run"] = {
+            "folder": str(run), "policy": str(src_spec.relative_to(run)),
+            **{k: run_meta.get(k) for k in ("seed", "timesteps", "wall_time_s", "status")},
+        }
+    spec["weights"]["file"] = weights_path.name
+    weights_path.parent.mkdir(parents=True, exist_ok=True)
+    from autolycus_mj.atomic import atomic_write_bytes
+
+    data = src_weights.read_bytes()
+    if hashlib.sha256(data).hexdigest() != spec["weights"]["sha256"]:
+        raise PolicyLoadError(f"{src_weights} changed while it was exported")
+    atomic_write_bytes(weights_path, data)
+    storage.write_json(spec_path, spec)
+    return spec
 
 
 def _register() -> None:

@@ -1,15 +1,24 @@
 """PPO training on the batched vector env, with observation normalisation, held-out evaluation and checkpoints.
 
-A run directory holds::
+A run folder holds (every policy as ``NAME.safetensors`` weights + ``NAME.json`` spec, see storage.py; nothing
+in it is a pickle)::
 
+    status.json          running / completed / interrupted / failed, written first and rewritten last with a
+                         manifest (size, SHA-256) of every file below; load_policy refuses a run that is not
+                         completed or whose files differ from the manifest
     config.json          the resolved TrainConfig (see config.py)
-    model.zip            the SB3 PPO model (final, or at the interrupt)
-    vecnormalize.pkl     the VecNormalize statistics (obs normalisation is applied by policies.load_policy)
+    policy.json          the final policy's spec: spaces, architecture, VecNormalize statistics, provenance
+    policy.safetensors   its weights (written only when the run completes)
     metadata.json        env id, seed, spaces, versions, wall time, status, evaluation history
-    checkpoints/         last.zip + last_vecnormalize.pkl, rewritten every checkpoint_freq steps
+    checkpoints/         last.{json,safetensors} every checkpoint_freq steps and at an interrupt or failure;
+                         best.{json,safetensors} at the best periodic evaluation
+    .lock                held (fcntl.flock) while the run is written: a second writer fails at once
 
-An interrupt (Ctrl-C, or a callback raising KeyboardInterrupt) saves model, statistics and metadata with
-``status = "interrupted"`` (the checkpoint is rewritten too) and re-raises. Every file is written atomically.
+Training into a folder that holds a finished run needs ``overwrite=True`` (``--overwrite``); a folder left by a
+killed run is cleaned (its files and temporary files removed) and reused. An interrupt (Ctrl-C, or a callback
+raising KeyboardInterrupt) saves the checkpoint and metadata with status ``interrupted`` and re-raises. PPO
+collects whole rollouts of ``n_envs * n_steps`` steps, so ``total_timesteps`` is rounded up to a whole number of
+rollouts (said when it changes; the progress bar counts to that number). Every file is written atomically.
 
 Heavy imports (torch, stable-baselines3) happen inside the functions.
 """
@@ -17,6 +26,7 @@ Heavy imports (torch, stable-baselines3) happen inside the functions.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import os
 import platform
@@ -29,8 +39,9 @@ from typing import Any
 
 import numpy as np
 
-from autolycus_mj.atomic import atomic_output, atomic_write_text
+from autolycus_mj.atomic import atomic_write_text
 
+from . import storage
 from .config import EVAL_SEED_BASE, MAX_TRAIN_SEED, TrainConfig
 
 __all__ = [
@@ -42,15 +53,13 @@ __all__ = [
     "train",
 ]
 
-MODEL_FILE = "model.zip"
-VECNORM_FILE = "vecnormalize.pkl"
-CONFIG_FILE = "config.json"
-METADATA_FILE = "metadata.json"
-CHECKPOINT_DIR = "checkpoints"
-CHECKPOINT_MODEL = "last.zip"
-CHECKPOINT_VECNORM = "last_vecnormalize.pkl"
-BEST_MODEL = "best.zip"
-BEST_VECNORM = "best_vecnormalize.pkl"
+POLICY_FILE = f"{storage.POLICY_STEM}.json"  # + policy.safetensors
+CONFIG_FILE = storage.CONFIG_FILE
+METADATA_FILE = storage.METADATA_FILE
+STATUS_FILE = storage.STATUS_FILE
+CHECKPOINT_DIR = storage.CHECKPOINT_DIR
+CHECKPOINT_LAST = "last"  # checkpoints/last.json + last.safetensors
+CHECKPOINT_BEST = "best"
 
 
 @dataclasses.dataclass
@@ -79,16 +88,20 @@ def _json_default(o: Any) -> Any:
     raise TypeError(f"not JSON serialisable: {type(o).__name__}")
 
 
-def _atomic_save(save: Callable[[str], None], path: Path) -> None:
-    """Call ``save(tmp)`` then move ``tmp`` onto ``path`` (same suffix, so SB3 does not append '.zip')."""
-    with atomic_output(path) as tmp:
-        save(str(tmp))
-
-
-def _save_model(model: Any, vecnorm: Any, model_path: Path, vecnorm_path: Path) -> None:
-    _atomic_save(model.save, model_path)
-    if vecnorm is not None:
-        _atomic_save(vecnorm.save, vecnorm_path)
+def _save_policy(model: Any, path: Path, cfg: TrainConfig, kind: str) -> None:
+    """The model's policy and its VecNormalize statistics as ``path``.safetensors + ``path``.json."""
+    obs_stats, rew_stats = storage.vecnormalize_stats(model.get_vec_normalize_env())
+    provenance = {
+        "kind": kind,
+        "tool": "autolycus-mj train",
+        "seed": cfg.seed,
+        "timesteps": int(model.num_timesteps),
+        "saved_at": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+        "versions": _versions(),
+        "config": cfg.to_dict(),
+    }
+    storage.save_policy(model.policy, path, env_id=cfg.env_id, obs_normalization=obs_stats,
+                        reward_normalization=rew_stats, provenance=provenance)
 
 
 def space_summary(space: Any) -> dict[str, Any]:
@@ -102,6 +115,7 @@ def space_summary(space: Any) -> dict[str, Any]:
     return d
 
 
+@functools.cache
 def _versions() -> dict[str, str]:
     import importlib.metadata as md
 
@@ -197,16 +211,16 @@ def _callbacks() -> Any:
     from stable_baselines3.common.callbacks import BaseCallback
 
     class CheckpointEvery(BaseCallback):
-        """Rewrite checkpoints/last.zip (+ statistics) every ``every`` timesteps."""
+        """Rewrite checkpoints/last.{json,safetensors} every ``every`` timesteps."""
 
-        def __init__(self, run_dir: Path, every: int) -> None:
+        def __init__(self, run_dir: Path, cfg: TrainConfig, every: int) -> None:
             super().__init__()
-            self.run_dir, self.every, self.next_at = run_dir, every, every
+            self.run_dir, self.cfg, self.every, self.next_at = run_dir, cfg, every, every
 
         def _on_step(self) -> bool:
             if self.every > 0 and self.num_timesteps >= self.next_at:
                 self.next_at += self.every
-                save_checkpoint(self.model, self.run_dir)
+                save_checkpoint(self.model, self.run_dir, self.cfg)
             return True
 
     class BatchedEval(BaseCallback):
@@ -239,9 +253,8 @@ def _callbacks() -> Any:
             self.history.append(res)
             if self.best is None or res["mean_return"] > self.best["mean_return"]:
                 self.best = res
-                vn = self.model.get_vec_normalize_env()
-                ck = self.run_dir / CHECKPOINT_DIR
-                _save_model(self.model, vn, ck / BEST_MODEL, ck / BEST_VECNORM)
+                _save_policy(self.model, self.run_dir / CHECKPOINT_DIR / CHECKPOINT_BEST, self.cfg,
+                             f"best periodic evaluation (t={res['timesteps']})")
             if self.verbose_level:
                 extra = "".join(
                     f" {k}={v:.4g}" for k, v in res.items() if k not in ("timesteps", "mean_return") and _is_float(v)
@@ -265,9 +278,9 @@ def _is_float(v: Any) -> bool:
     return isinstance(v, float | np.floating)
 
 
-def save_checkpoint(model: Any, run_dir: Path) -> None:
-    ck = run_dir / CHECKPOINT_DIR
-    _save_model(model, model.get_vec_normalize_env(), ck / CHECKPOINT_MODEL, ck / CHECKPOINT_VECNORM)
+def save_checkpoint(model: Any, run_dir: Path, cfg: TrainConfig) -> None:
+    """Write checkpoints/last.{json,safetensors}: the policy now, with its VecNormalize statistics."""
+    _save_policy(model, Path(run_dir) / CHECKPOINT_DIR / CHECKPOINT_LAST, cfg, "checkpoint")
 
 
 # ------------------------------------------------------------------------------------------------------ train
@@ -302,6 +315,11 @@ def default_evaluator(cfg: TrainConfig, seeds: Sequence[int]) -> Callable[[Any],
     return evaluate
 
 
+def rounded_timesteps(cfg: TrainConfig) -> int:
+    """``cfg.total_timesteps`` rounded up to whole rollouts of ``n_envs * n_steps`` (what PPO actually runs)."""
+    return -(-cfg.total_timesteps // cfg.rollout_size) * cfg.rollout_size
+
+
 def train(
     cfg: TrainConfig,
     out_dir: str | Path,
@@ -311,8 +329,9 @@ def train(
     callbacks: Sequence[Any] = (),
     stop_condition: Callable[[dict[str, Any]], bool] | None = None,
     evaluator: Callable[[Any], dict[str, Any]] | None = None,
+    overwrite: bool = False,
 ) -> TrainResult:
-    """Train PPO with ``cfg`` into the run directory ``out_dir`` (created; existing run files are replaced).
+    """Train PPO with ``cfg`` into the run folder ``out_dir`` (see the module docstring for its files).
 
     Args:
         cfg: a resolved config (``config.resolve_config``); ``cfg.seed`` None draws a seed (printed, stored).
@@ -321,81 +340,113 @@ def train(
         stop_condition: called with each periodic evaluation result; True stops training (early success).
         evaluator: ``evaluate(model) -> dict`` with at least ``mean_return``; default: held-out seeds
             ``EVAL_SEED_BASE + k`` for k < eval_episodes on the task with ``env_kwargs`` + ``eval_env_kwargs``.
+        overwrite: replace a finished run (completed, interrupted or failed) in ``out_dir``; without it such a
+            folder is refused before any work. A folder left by a killed run is always reused (cleaned).
+
+    Raises:
+        storage.RunFolderError (a ValueError), before any work: ``out_dir`` is a file, cannot be written, holds a
+        finished run (without ``overwrite``) or files that are not a run's; storage.RunBusyError: another
+        process is writing ``out_dir``.
     """
+    run_dir = Path(out_dir)
+    with storage.RunWriter(run_dir, overwrite=overwrite) as writer:
+        if writer.removed and verbose:
+            print(f"removed {len(writer.removed)} files of an earlier run in {run_dir}", flush=True)
+        result = _train_locked(cfg, run_dir, progress, verbose, callbacks, stop_condition, evaluator)
+        meta = result.metadata
+        writer.finish("completed", stopped_early=meta["status"] == "stopped_early", env_id=cfg.env_id,
+                      seed=meta["seed"], timesteps=meta["timesteps"])
+    return result
+
+
+def _train_locked(
+    cfg: TrainConfig,
+    run_dir: Path,
+    progress: bool,
+    verbose: int,
+    callbacks: Sequence[Any],
+    stop_condition: Callable[[dict[str, Any]], bool] | None,
+    evaluator: Callable[[Any], dict[str, Any]] | None,
+) -> TrainResult:
     import torch
     from stable_baselines3 import PPO
     from stable_baselines3.common.callbacks import CallbackList
     from stable_baselines3.common.vec_env import VecNormalize
 
-    run_dir = Path(out_dir)
-    run_dir.mkdir(parents=True, exist_ok=True)
     seed = cfg.seed if cfg.seed is not None else secrets.randbelow(MAX_TRAIN_SEED - cfg.n_envs + 1)
     cfg = dataclasses.replace(cfg, seed=seed)
+    steps = rounded_timesteps(cfg)
     if verbose:
-        print(f"training PPO on {cfg.env_id}: seed {seed}, {cfg.n_envs} vehicles, {cfg.total_timesteps} steps "
-              f"-> {run_dir}", flush=True)
+        print(f"training PPO on {cfg.env_id}: seed {seed}, {cfg.n_envs} vehicles, {steps} steps -> {run_dir}",
+              flush=True)
+        if steps != cfg.total_timesteps:
+            print(f"total_timesteps {cfg.total_timesteps} rounded up to {steps} = {steps // cfg.rollout_size} whole "
+                  f"rollouts of {cfg.n_envs} vehicles x {cfg.n_steps} steps", flush=True)
     atomic_write_json(run_dir / CONFIG_FILE, cfg.to_dict())
 
     torch.set_num_threads(cfg.torch_threads)
     t0 = time.perf_counter()  # the training clock: env construction, model set-up, rollouts, updates, evaluations
     started = time.strftime("%Y-%m-%dT%H:%M:%S%z")
     venv = make_sb3_vec_env(cfg.env_id, cfg.n_envs, cfg.env_kwargs, seed=seed)
-    norm = cfg.normalize
-    vecnorm = None
-    if norm["norm_obs"] or norm["norm_reward"]:
-        vecnorm = VecNormalize(
-            venv, norm_obs=norm["norm_obs"], norm_reward=norm["norm_reward"], clip_obs=float(norm["clip_obs"]),
-            clip_reward=float(norm["clip_reward"]), gamma=cfg.gamma,
-        )
-        venv = vecnorm
-    pk = dict(cfg.policy_kwargs)
-    act = {"tanh": torch.nn.Tanh, "relu": torch.nn.ReLU, "elu": torch.nn.ELU, "leaky_relu": torch.nn.LeakyReLU}
-    pk["activation_fn"] = act[pk.get("activation_fn", "tanh")]
-    if isinstance(pk.get("net_arch"), dict):
-        pk["net_arch"] = {k: list(v) for k, v in pk["net_arch"].items()}
-    lr = _linear(cfg.learning_rate) if cfg.lr_schedule == "linear" else cfg.learning_rate
-    model = PPO(
-        "MlpPolicy", venv, learning_rate=lr, n_steps=cfg.n_steps, batch_size=cfg.batch_size, n_epochs=cfg.n_epochs,
-        gamma=cfg.gamma, gae_lambda=cfg.gae_lambda, clip_range=cfg.clip_range, ent_coef=cfg.ent_coef,
-        vf_coef=cfg.vf_coef, max_grad_norm=cfg.max_grad_norm, target_kl=cfg.target_kl, policy_kwargs=pk,
-        seed=seed, device="cpu", verbose=0,
-    )
-
-    setup_s = time.perf_counter() - t0
-    checkpoint_cls, eval_cls = _callbacks()
-    if evaluator is None:
-        evaluator = default_evaluator(cfg, [EVAL_SEED_BASE + k for k in range(cfg.eval_episodes)])
-    eval_cb = eval_cls(cfg, run_dir, t0, evaluator, stop_condition, verbose)
-    cbs = [checkpoint_cls(run_dir, cfg.checkpoint_freq), eval_cb, *callbacks]
-    status = "completed"
-    metadata: dict[str, Any] = {}
     try:
-        model.learn(cfg.total_timesteps, callback=CallbackList(cbs), progress_bar=progress)
-    except KeyboardInterrupt:
-        status = "interrupted"
-        raise
-    except BaseException:
-        status = "failed"
-        raise
-    finally:
-        wall = time.perf_counter() - t0  # includes the set-up and the periodic evaluations
+        norm = cfg.normalize
+        vecnorm = None
+        if norm["norm_obs"] or norm["norm_reward"]:
+            vecnorm = VecNormalize(
+                venv, norm_obs=norm["norm_obs"], norm_reward=norm["norm_reward"], clip_obs=float(norm["clip_obs"]),
+                clip_reward=float(norm["clip_reward"]), gamma=cfg.gamma,
+            )
+            venv = vecnorm
+        pk = dict(cfg.policy_kwargs)
+        act = {"tanh": torch.nn.Tanh, "relu": torch.nn.ReLU, "elu": torch.nn.ELU, "leaky_relu": torch.nn.LeakyReLU}
+        pk["activation_fn"] = act[pk.get("activation_fn", "tanh")]
+        if isinstance(pk.get("net_arch"), dict):
+            pk["net_arch"] = {k: list(v) for k, v in pk["net_arch"].items()}
+        lr = _linear(cfg.learning_rate) if cfg.lr_schedule == "linear" else cfg.learning_rate
+        model = PPO(
+            "MlpPolicy", venv, learning_rate=lr, n_steps=cfg.n_steps, batch_size=cfg.batch_size,
+            n_epochs=cfg.n_epochs, gamma=cfg.gamma, gae_lambda=cfg.gae_lambda, clip_range=cfg.clip_range,
+            ent_coef=cfg.ent_coef, vf_coef=cfg.vf_coef, max_grad_norm=cfg.max_grad_norm, target_kl=cfg.target_kl,
+            policy_kwargs=pk, seed=seed, device="cpu", verbose=0,
+        )
+
+        setup_s = time.perf_counter() - t0
+        checkpoint_cls, eval_cls = _callbacks()
+        if evaluator is None:
+            evaluator = default_evaluator(cfg, [EVAL_SEED_BASE + k for k in range(cfg.eval_episodes)])
+        eval_cb = eval_cls(cfg, run_dir, t0, evaluator, stop_condition, verbose)
+        cbs = [checkpoint_cls(run_dir, cfg, cfg.checkpoint_freq), eval_cb, *callbacks]
+        status = "completed"
+        metadata: dict[str, Any] = {}
         try:
-            if status in ("interrupted", "failed"):
-                save_checkpoint(model, run_dir)
-            elif eval_cb.stopped_early:
-                status = "stopped_early"
-            _save_model(model, vecnorm, run_dir / MODEL_FILE, run_dir / VECNORM_FILE)
+            model.learn(steps, callback=CallbackList(cbs), progress_bar=progress)
+        except KeyboardInterrupt:
+            status = "interrupted"
+            raise
+        except BaseException:
+            status = "failed"
+            raise
+        finally:
+            wall = time.perf_counter() - t0  # includes the set-up and the periodic evaluations
             final = None
-            if status in ("completed", "stopped_early") and cfg.eval_freq > 0:
-                last = eval_cb.history[-1] if eval_cb.history else None
-                current = last is not None and last["timesteps"] == int(model.num_timesteps)
-                final = last if (eval_cb.stopped_early or current) else eval_cb.run_eval()
+            if status in ("interrupted", "failed"):
+                save_checkpoint(model, run_dir, cfg)  # the policy at the stop; no final policy is written
+            else:
+                if eval_cb.stopped_early:
+                    status = "stopped_early"
+                if cfg.eval_freq > 0:
+                    last = eval_cb.history[-1] if eval_cb.history else None
+                    current = last is not None and last["timesteps"] == int(model.num_timesteps)
+                    final = last if (eval_cb.stopped_early or current) else eval_cb.run_eval()
+                _save_policy(model, run_dir / storage.POLICY_STEM, cfg, "final")
+            has_best = (run_dir / CHECKPOINT_DIR / f"{CHECKPOINT_BEST}.json").is_file()
             metadata = {
                 "env_id": cfg.env_id,
                 "seed": seed,
                 "status": status,
                 "timesteps": int(model.num_timesteps),
-                "total_timesteps": cfg.total_timesteps,
+                "total_timesteps": steps,
+                "requested_timesteps": cfg.total_timesteps,
                 "wall_time_s": round(wall, 3),
                 "setup_time_s": round(setup_s, 3),
                 "started_at": started,
@@ -409,12 +460,17 @@ def train(
                             "torch_threads": cfg.torch_threads},
                 "eval": {"seeds": f"{EVAL_SEED_BASE} + k, k < {cfg.eval_episodes}", "history": eval_cb.history,
                          "best": eval_cb.best, "final": final},
-                "files": {"model": MODEL_FILE, "vecnormalize": VECNORM_FILE if vecnorm is not None else None,
-                          "config": CONFIG_FILE, "checkpoint": f"{CHECKPOINT_DIR}/{CHECKPOINT_MODEL}"},
+                "files": {
+                    "policy": POLICY_FILE if status in ("completed", "stopped_early") else None,
+                    "config": CONFIG_FILE,
+                    "checkpoint": f"{CHECKPOINT_DIR}/{CHECKPOINT_LAST}.json"
+                    if (run_dir / CHECKPOINT_DIR / f"{CHECKPOINT_LAST}.json").is_file() else None,
+                    "best": f"{CHECKPOINT_DIR}/{CHECKPOINT_BEST}.json" if has_best else None,
+                },
             }
             atomic_write_json(run_dir / METADATA_FILE, metadata)
             if verbose:
                 print(f"{status}: {model.num_timesteps} steps in {wall:.1f} s; run saved to {run_dir}", flush=True)
-        finally:
-            venv.close()
+    finally:
+        venv.close()
     return TrainResult(run_dir=run_dir, model=model, vecnormalize=vecnorm, metadata=metadata)
