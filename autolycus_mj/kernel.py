@@ -6,7 +6,10 @@ full model costs about as much as a bare ``mj_step``. It is compiled with the sy
 (``$CC``, else ``cc``, ``gcc`` or ``clang``; ``-O2 -ffp-contract=off``) into a cache folder
 (``$AUTOLYCUS_MJ_CACHE``, else ``$XDG_CACHE_HOME/autolycus_mj``, else ``~/.cache/autolycus_mj``), under a name
 keyed by a hash of the source, the flags and the platform; the build goes to a temporary file that is renamed
-into place, so parallel processes are safe. Without a compiler, or if the build fails, :func:`available` is
+into place, so parallel processes are safe. The library is only loaded from a folder owned by this user with
+mode 0700, if it is owned by this user, not writable by others, and its SHA-256 equals the one its build
+recorded beside it (``NAME.so.json``); otherwise it is rebuilt, in a fresh ``mkdtemp`` folder when the cache
+folder itself is not private (see :func:`_load`). Without a compiler, or if the build fails, :func:`available` is
 False, :data:`unavailable_reason` says why, and the simulator uses numpy. ``AUTOLYCUS_MJ_KERNEL=numpy`` turns
 the kernel off.
 
@@ -22,9 +25,12 @@ from __future__ import annotations
 import ctypes
 import glob
 import hashlib
+import json
+import logging
 import os
 import platform
 import shutil
+import stat
 import subprocess
 import sys
 import tempfile
@@ -49,6 +55,7 @@ __all__ = [
     "native_step_available",
     "native_step_safe",
     "pack",
+    "route_mujoco_log",
     "unavailable_reason",
 ]
 
@@ -116,12 +123,88 @@ class _Ctx(ctypes.Structure):
 
 
 def cache_dir() -> Path:
+    """Where the built kernel is kept (it is only loaded from there if that folder is private: see :func:`_load`)."""
     env = os.environ.get("AUTOLYCUS_MJ_CACHE")
     if env:
         return Path(env)
     xdg = os.environ.get("XDG_CACHE_HOME")
     base = Path(xdg) if xdg else Path.home() / ".cache"
     return base / "autolycus_mj"
+
+
+def _uid() -> int | None:
+    return os.getuid() if hasattr(os, "getuid") else None
+
+
+def _private(path: Path, *, folder: bool) -> str | None:
+    """None if ``path`` is a real folder (or regular file) owned by this user that nobody else can write
+    (a folder: mode 0700), else the reason it is not."""
+    try:
+        st = os.lstat(path)
+    except OSError as exc:
+        return f"{path}: {exc.strerror}"
+    kind_ok = stat.S_ISDIR(st.st_mode) if folder else stat.S_ISREG(st.st_mode)
+    if not kind_ok:
+        return f"{path} is not a {'folder' if folder else 'regular file'} (or is a symbolic link)"
+    uid = _uid()
+    if uid is not None and st.st_uid != uid:
+        return f"{path} is owned by uid {st.st_uid}, not by this user ({uid})"
+    bad = 0o077 if folder else 0o022
+    if uid is not None and st.st_mode & bad:
+        return f"{path} has mode {stat.S_IMODE(st.st_mode):04o}: others can {'enter' if folder else 'write'} it"
+    return None
+
+
+def _private_folder(path: Path) -> str | None:
+    """Create ``path`` (mode 0700) if needed; None if it is private, else why not (nothing is loaded from it).
+
+    A folder of ours that others can read but never could write (0755, as an older version made it) is made
+    0700; one that others can write (0777, 0775) is not trusted, whatever it holds.
+    """
+    try:
+        path.mkdir(mode=0o700, parents=True, exist_ok=True)
+    except OSError as exc:
+        return f"cannot create {path}: {exc.strerror}"
+    why = _private(path, folder=True)
+    if why is not None and _uid() is not None:
+        st = os.lstat(path)
+        if stat.S_ISDIR(st.st_mode) and st.st_uid == _uid() and not st.st_mode & 0o022:
+            try:
+                os.chmod(path, 0o700)
+                why = _private(path, folder=True)
+            except OSError:
+                pass
+    return why
+
+
+def _sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for chunk in iter(lambda: fh.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def _record_path(lib: Path) -> Path:
+    return lib.with_name(lib.name + ".json")
+
+
+def _verified(lib: Path) -> str | None:
+    """None if ``lib`` may be loaded: folder and file private and owned by this user, and its SHA-256 equal to
+    the one the build recorded beside it (in the same private folder); else why not."""
+    for p, folder in ((lib.parent, True), (lib, False), (_record_path(lib), False)):
+        why = _private(p, folder=folder)
+        if why is not None:
+            return why
+    try:
+        rec = json.loads(_record_path(lib).read_text(encoding="utf-8"))
+    except (OSError, ValueError) as exc:
+        return f"{_record_path(lib)}: unreadable build record ({exc})"
+    want = rec.get("sha256") if isinstance(rec, dict) else None
+    got = _sha256(lib)
+    if want != got:
+        return f"{lib}: SHA-256 {got[:16]}... differs from the build record's {str(want)[:16]}..."
+    return None
 
 
 def _compiler() -> str | None:
@@ -145,37 +228,85 @@ def _library_name(src: bytes, cc: str) -> str:
 
 
 def _build(cc: str, out: Path) -> None:
-    """Compile into a temporary file next to ``out``, then rename it into place (atomic)."""
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=out.stem + ".", suffix=".tmp" + out.suffix, dir=out.parent)
+    """Compile into a temporary file next to ``out``, then rename it into place (atomic), and record its SHA-256
+    in ``out.json`` beside it. ``out``'s folder must be private (see :func:`_private_folder`)."""
+    fd, tmp = tempfile.mkstemp(prefix="." + out.stem + ".", suffix=".tmp" + out.suffix, dir=out.parent)
     os.close(fd)
+    rec_tmp = tmp + ".json"
     try:
         cmd = [cc, *CFLAGS, str(SOURCE), "-o", tmp, "-lm"]
         res = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
         if res.returncode != 0:
             raise RuntimeError(f"`{' '.join(cmd)}` failed ({res.returncode}): {res.stderr.strip()[:2000]}")
-        os.chmod(tmp, 0o755)  # mkstemp made it 0600
+        os.chmod(tmp, 0o700)  # owner only: nobody else may write what this process will load
+        record = {"sha256": _sha256(Path(tmp)), "source_sha256": hashlib.sha256(SOURCE.read_bytes()).hexdigest(),
+                  "cc": cc, "cflags": list(CFLAGS), "abi": ABI}
+        with open(os.open(rec_tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600), "w", encoding="utf-8") as fh:
+            json.dump(record, fh, indent=1)
         os.replace(tmp, out)
+        os.replace(rec_tmp, _record_path(out))
     finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+        for f in (tmp, rec_tmp):
+            if os.path.exists(f):
+                os.unlink(f)
+
+
+def _clean_stale(folder: Path) -> None:
+    """Remove temporary files of builds that were killed (older than an hour) from our private cache folder."""
+    import time
+
+    for f in folder.glob(".fluid_kernel-*.tmp*"):
+        try:
+            if time.time() - f.lstat().st_mtime > 3600:
+                f.unlink()
+        except OSError:
+            pass
+
+
+load_note: str | None = None  # why the cached kernel was not used, when it was rebuilt elsewhere
 
 
 def _load() -> ctypes.CDLL:
+    """Build (if needed) and load the kernel, only from a private folder and only a verified library.
+
+    The cache folder is used if it is (or can be made) a folder owned by this user with mode 0700; a library
+    there is loaded only if it is a regular file owned by this user, not writable by others, whose SHA-256
+    matches the record its build wrote beside it; otherwise it is rebuilt there. If the cache folder is not
+    private (another user's, world-writable, a symbolic link) or not writable, the kernel is built in a fresh
+    ``tempfile.mkdtemp`` folder and loaded from there; :data:`load_note` says why.
+    """
+    global load_note
     src = SOURCE.read_bytes()
     cc = _compiler()
     if cc is None:
         raise RuntimeError("no C compiler found ($CC, cc, gcc, clang)")
     name = _library_name(src, cc)
-    path = cache_dir() / name
-    if not path.is_file():
-        try:
-            _build(cc, path)
-        except OSError:  # cache folder not writable: build into a per-user temporary folder instead
-            path = Path(tempfile.gettempdir()) / f"autolycus_mj-{os.getuid() if hasattr(os, 'getuid') else 0}" / name
-            if not path.is_file():
+    folder = cache_dir()
+    why = _private_folder(folder)
+    path = folder / name
+    fresh: Path | None = None
+    if why is None:
+        _clean_stale(folder)
+        if _verified(path) is not None:
+            try:
                 _build(cc, path)
-    lib = ctypes.CDLL(str(path))
+            except OSError as exc:
+                why = f"cannot build in {folder}: {exc}"
+    if why is not None:
+        load_note = f"not using the kernel cache ({why}); built in a private temporary folder instead"
+        fresh = Path(tempfile.mkdtemp(prefix="autolycus_mj-kernel-"))
+        path = fresh / name
+        _build(cc, path)
+    bad = _verified(path)
+    if bad is not None:
+        if fresh is not None:
+            shutil.rmtree(fresh, ignore_errors=True)
+        raise RuntimeError(f"refusing to load the fluid kernel: {bad}")
+    try:
+        lib = ctypes.CDLL(str(path))
+    finally:
+        if fresh is not None and sys.platform != "win32":  # loaded (or failed): the folder is no longer needed
+            shutil.rmtree(fresh, ignore_errors=True)
     lib.afk_abi.restype = ctypes.c_int
     lib.afk_nshared.restype = ctypes.c_int
     lib.afk_nper.restype = ctypes.c_int
@@ -217,32 +348,77 @@ def _library() -> ctypes.CDLL:
     return _lib
 
 
+def _libmujoco() -> ctypes.CDLL:
+    """The libmujoco that the ``mujoco`` bindings have already loaded (``RTLD_NOLOAD``: never a new copy)."""
+    if not hasattr(os, "RTLD_NOLOAD"):
+        raise RuntimeError("this platform has no RTLD_NOLOAD")
+    folder = os.path.dirname(mujoco.__file__)
+    pattern = "libmujoco*.dylib" if sys.platform == "darwin" else "libmujoco.so*"
+    candidates = sorted(glob.glob(os.path.join(folder, pattern)))
+    for cand in candidates:
+        try:  # only succeeds for the library the bindings have already loaded
+            return ctypes.CDLL(cand, mode=os.RTLD_NOLOAD | os.RTLD_NOW)
+        except OSError:
+            continue
+    raise RuntimeError(f"no loaded libmujoco among {candidates}")
+
+
+MUJOCO_LOGGER = logging.getLogger("autolycus_mj.mujoco")
+_WarningFn = ctypes.CFUNCTYPE(None, ctypes.c_char_p)
+_warning_cb: ctypes._CFuncPtr | None = None  # kept alive while installed
+_warning_cb_addr: int | None = None
+
+
+def _on_mujoco_warning(msg: bytes | None) -> None:
+    try:
+        MUJOCO_LOGGER.warning("MuJoCo: %s", (msg or b"").decode("utf-8", "replace").strip())
+    except Exception:  # noqa: BLE001, S110 - a C callback must never raise
+        pass
+
+
+def route_mujoco_log() -> bool:
+    """Send MuJoCo's warnings to Python logging (logger ``autolycus_mj.mujoco``) instead of stdout and a
+    ``MUJOCO_LOG.TXT`` in the working directory. Returns whether our handler is installed.
+
+    The handler is a ctypes callback (it takes the GIL itself), so it is also safe inside the C stepping loop,
+    which treats it as allowed. A warning handler the user set (``mujoco.set_mju_user_warning``, or any other
+    non-NULL pointer) is left alone. MuJoCo errors are not rerouted: the bindings already turn them into
+    exceptions, and the C stepping loop only runs models whose step cannot fail (:func:`native_step_safe`).
+    """
+    global _warning_cb, _warning_cb_addr
+    try:
+        ptr = ctypes.c_void_p.in_dll(_libmujoco(), "mju_user_warning")
+    except Exception:  # noqa: BLE001 - no handle to libmujoco: MuJoCo keeps its own logging
+        return False
+    if _warning_cb_addr is not None and ptr.value == _warning_cb_addr:
+        return True
+    if ptr.value is not None or mujoco.get_mju_user_warning() is not None:
+        return False
+    if _warning_cb is None:
+        _warning_cb = _WarningFn(_on_mujoco_warning)
+        _warning_cb_addr = ctypes.cast(_warning_cb, ctypes.c_void_p).value
+    ptr.value = _warning_cb_addr
+    if _guard_values is not None:  # the C loop's guards were set up before: allow our handler there too
+        _guard_values[_GUARDED_GLOBALS.index("mju_user_warning")] = _warning_cb_addr
+    return True
+
+
 def native_step_available() -> bool:
     """Whether mj_step of the loaded libmujoco can be called from C (for :class:`Runner`)."""
     global _native_loaded, _mj_step_addr, _guards, _guard_values, native_step_reason
     if not _native_loaded:
         _native_loaded = True
         try:
-            if not hasattr(os, "RTLD_NOLOAD"):
-                raise RuntimeError("this platform has no RTLD_NOLOAD")
-            folder = os.path.dirname(mujoco.__file__)
-            pattern = "libmujoco*.dylib" if sys.platform == "darwin" else "libmujoco.so*"
-            candidates = sorted(glob.glob(os.path.join(folder, pattern)))
-            lib = None
-            for cand in candidates:
-                try:  # only succeeds for the library the bindings have already loaded
-                    lib = ctypes.CDLL(cand, mode=os.RTLD_NOLOAD | os.RTLD_NOW)
-                    break
-                except OSError:
-                    continue
-            if lib is None:
-                raise RuntimeError(f"no loaded libmujoco among {candidates}")
+            lib = _libmujoco()
             _mj_step_addr = ctypes.cast(lib.mj_step, ctypes.c_void_p).value
             ptrs = [ctypes.c_void_p.in_dll(lib, g) for g in _GUARDED_GLOBALS]
             _guards = (ctypes.c_void_p * len(ptrs))(*[ctypes.addressof(p) for p in ptrs])
             # the value allowed besides NULL: MuJoCo's own (the one there unless set from Python)
+            # (and our own warning handler, a ctypes callback that takes the GIL itself)
             allowed = [
-                None if getattr(mujoco, f"get_{g}", lambda: None)() is not None else p.value
+                _warning_cb_addr if g == "mju_user_warning" and _warning_cb_addr is not None and
+                p.value == _warning_cb_addr
+                else None if getattr(mujoco, f"get_{g}", lambda: None)() is not None else p.value
                 for g, p in zip(_GUARDED_GLOBALS, ptrs, strict=True)
             ]
             _guard_values = (ctypes.c_void_p * len(ptrs))(*allowed)

@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 
 from .recording import Recording, read_recording
-from .simulator import Simulator
+from .simulator import THRUST_TOLERANCE, Simulator
 
 __all__ = ["Controller", "ThrustSchedule", "run"]
 
@@ -67,6 +67,19 @@ class ThrustSchedule:
         t = rec.t - rec.t[0]
         return cls(t, rec.thrust)
 
+    def check_limits(self, max_thrust: np.ndarray | Sequence[float], tolerance: float = 0.05) -> None:
+        """Raise ValueError if a step's thrust exceeds ``max_thrust`` (N, per thruster) by more than ``tolerance``
+        (a fraction), naming the step time and thruster."""
+        lim = np.asarray(max_thrust, dtype=float).reshape(4) * (1.0 + tolerance)
+        over = np.abs(self.thrust) > lim
+        if over.any():
+            i, j = np.argwhere(over)[0]
+            name = ("port", "stbd", "fore", "aft")[j]
+            raise ValueError(
+                f"schedule step at t = {self.times[i]:g} s: {name} thrust {float(self.thrust[i, j])!r} N exceeds the "
+                f"vehicle's max_thrust {lim[j] / (1.0 + tolerance):g} N (+{tolerance:.0%}); thrust is in newtons"
+            )
+
     def __call__(self, t: float) -> np.ndarray:
         # 1e-9 s tolerance: simulation time accumulates round-off (0.01 s steps sum to 29.999999999 s)
         i = int(np.searchsorted(self.times, t + 1e-9, side="right")) - 1
@@ -103,6 +116,10 @@ def run(
     steps_per_rec = max(1, int(round(record_dt / dt)))
     if steps_per_rec % steps_per_ctrl and steps_per_ctrl % steps_per_rec:
         raise ValueError("record_dt and control_dt must be multiples of one another")
+    if isinstance(policy, ThrustSchedule):  # checked before any work (commands are checked again as they enter)
+        policy.check_limits(sim.vehicle.max_thrust, THRUST_TOLERANCE)
+    if not np.isfinite(duration) or duration / sim.dt > 1e9:
+        raise ValueError(f"duration {duration} s is not finite or more than 1e9 physics steps")
     ctrl = policy.as_controller() if isinstance(policy, ThrustSchedule) else policy
     sim.reset(eta0, nu0)
     n_steps = int(round(duration / dt))

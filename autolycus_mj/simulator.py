@@ -9,6 +9,13 @@ Each physics step (``mj_step``, semi-implicit Euler):
 4. ``tau_other - weight + C_RB nu - M_A nu_dot`` goes into ``qfrc_applied`` (MuJoCo applies gravity and the
    rigid-body Coriolis terms itself), so the step integrates the thesis's coupled equations exactly;
 5. the new state is checked: a non-finite or runaway state raises :class:`SimulationDiverged`.
+
+MuJoCo's automatic reset on numerical trouble (``mjDSBL_AUTORESET``) is turned off: it would silently put the
+state back to the initial one (time to 0) every step, so a blow-up could pass as a constant trajectory. Its
+warnings (bad qacc, qpos, qvel) are checked as well and raise :class:`SimulationDiverged`; MuJoCo's log goes
+to Python logging (logger ``autolycus_mj.mujoco``, :func:`kernel.route_mujoco_log`), not to ``MUJOCO_LOG.TXT``.
+Initial states and commands are checked where they enter (:data:`MAX_SPEED`, :data:`MAX_POSITION`, the
+vehicle file's thruster limits with :data:`THRUST_TOLERANCE`).
 """
 
 from __future__ import annotations
@@ -25,14 +32,32 @@ from .hydrodynamics import HydroParams, applied_wrench, generalized_forces
 from .model import build_model, rigid_body, vehicle_bodies
 from .vehicle import Coefficients, Vehicle, load_vehicle
 
-__all__ = ["MAX_TIMESTEP", "SimulationDiverged", "Simulator"]
+__all__ = [
+    "MAX_ANGLE",
+    "MAX_POSITION",
+    "MAX_SPEED",
+    "MAX_TIMESTEP",
+    "THRUST_TOLERANCE",
+    "SimulationDiverged",
+    "Simulator",
+    "check_state",
+]
 
 MAX_TIMESTEP = 0.02  # s; the largest physics step the tests cover
 _RUNAWAY_SPEED = 50.0  # m/s or rad/s: far beyond anything this vehicle can do
+MAX_SPEED = _RUNAWAY_SPEED  # |u v w p q r| of an initial state (m/s, rad/s); the runaway check's limit
+MAX_POSITION = 1e6  # m: |x|, |y|, |z| of an initial state (MuJoCo calls 1e10 bad; float steps grow with size)
+MAX_ANGLE = 1e4  # rad: |phi|, |theta|, |psi| of an initial state (unwrapped headings of many turns pass)
+THRUST_TOLERANCE = 0.05  # a command may exceed the vehicle file's max_thrust by this fraction (rounding, logs)
+_BAD_WARNINGS = (
+    (int(mujoco.mjtWarning.mjWARN_BADQACC), "acceleration", 6),
+    (int(mujoco.mjtWarning.mjWARN_BADQVEL), "velocity", 6),
+    (int(mujoco.mjtWarning.mjWARN_BADQPOS), "position", 7),
+)
 
 
 class SimulationDiverged(RuntimeError):
-    """The integration produced a non-finite or runaway state."""
+    """The integration produced a non-finite or runaway state (or MuJoCo reported a NaN, Inf or huge value)."""
 
     def __init__(self, t: float, vehicle: int, eta: np.ndarray, nu: np.ndarray, reason: str) -> None:
         self.t, self.vehicle, self.eta, self.nu = t, vehicle, eta, nu
@@ -48,6 +73,25 @@ def _per_vehicle(x: float | Sequence[float] | np.ndarray, n: int, what: str) -> 
     if not np.all(np.isfinite(a)):
         raise ValueError(f"{what} must be finite, got {a}")
     return a
+
+
+def check_state(eta: np.ndarray, nu: np.ndarray, what: str = "initial state") -> None:
+    """Raise ValueError unless the SNAME state(s) are finite and within :data:`MAX_POSITION`,
+    :data:`MAX_ANGLE` and :data:`MAX_SPEED` (a state MuJoCo could only blow up or silently reset)."""
+    eta = np.asarray(eta, dtype=float).reshape(-1, 6)
+    nu = np.asarray(nu, dtype=float).reshape(-1, 6)
+    names = ("x", "y", "z", "phi", "theta", "psi", "u", "v", "w", "p", "q", "r")
+    both = np.concatenate([eta, nu], axis=1)
+    lim = np.array([MAX_POSITION] * 3 + [MAX_ANGLE] * 3 + [MAX_SPEED] * 6)
+    with np.errstate(invalid="ignore"):
+        bad = ~np.isfinite(both) | (np.abs(both) > lim)
+    if bad.any():
+        i, j = np.argwhere(bad)[0]
+        unit = ("m", "m", "m", "rad", "rad", "rad", "m/s", "m/s", "m/s", "rad/s", "rad/s", "rad/s")[j]
+        raise ValueError(
+            f"{what} of vehicle {i}: {names[j]} = {float(both[i, j])!r} {unit} is not finite or beyond |{lim[j]:g}| "
+            f"(the simulation would blow up)"
+        )
 
 
 class Simulator:
@@ -92,8 +136,11 @@ class Simulator:
             if not 0 < dt <= 0.05:
                 raise ValueError(f"time step dt = {dt} s is outside (0, 0.05]")
             self.model.opt.timestep = dt
+        kernel.route_mujoco_log()
+        self._no_autoreset()
         self.data = mujoco.MjData(self.model)
         self.n = n
+        self._warned = 0  # bad-state warnings already reported (a raise sets it, so each is reported once)
         bodies = vehicle_bodies(self.model)
         if len(bodies) != n or self.model.nq != 7 * n or self.model.nv != 6 * n:
             raise ValueError("model must hold exactly one free joint per vehicle")
@@ -107,6 +154,7 @@ class Simulator:
         self._chunk = max(1, 100_000 // n)  # physics steps per C call (keeps Ctrl-C responsive)
         self._opt = self.model.opt
         self.set_parameters(coefficients=coefficients, effects=effects, ballast=ballast)
+        self._max_thrust = self.vehicle.max_thrust.astype(float)
         self.command = np.zeros((n, len(self.vehicle.thrusters)))
         self.thrust = np.zeros_like(self.command)
         self.nu_dot = np.zeros((n, 6))
@@ -240,8 +288,7 @@ class Simulator:
             return
         eta = np.broadcast_to(np.asarray(eta, dtype=float), (idx.size, 6))
         nu = np.broadcast_to(np.asarray(nu, dtype=float), (idx.size, 6))
-        if not (np.all(np.isfinite(eta)) and np.all(np.isfinite(nu))):
-            raise ValueError("initial state must be finite")
+        check_state(eta, nu)
         qpos, qvel = frames.sname_to_mujoco(eta, nu)
         self.data.qpos.reshape(self.n, 7)[idx] = qpos
         self.data.qvel.reshape(self.n, 6)[idx] = qvel
@@ -278,9 +325,9 @@ class Simulator:
             nu = np.zeros(6)
         eta = np.broadcast_to(np.asarray(eta, dtype=float), (self.n, 6))
         nu = np.broadcast_to(np.asarray(nu, dtype=float), (self.n, 6))
-        if not (np.all(np.isfinite(eta)) and np.all(np.isfinite(nu))):
-            raise ValueError("initial state must be finite")
+        check_state(eta, nu)
         mujoco.mj_resetData(self.model, self.data)
+        self._warned = 0
         qpos, qvel = frames.sname_to_mujoco(eta, nu)
         self.data.qpos[:] = qpos.ravel()
         self.data.qvel[:] = qvel.ravel()
@@ -303,6 +350,14 @@ class Simulator:
         cmd = np.broadcast_to(cmd, self.command.shape)
         if not np.all(np.isfinite(cmd)):
             raise ValueError(f"thrust command must be finite, got {cmd}")
+        lim = self._max_thrust * (1.0 + THRUST_TOLERANCE)
+        over = np.abs(cmd) > lim
+        if over.any():
+            i, j = np.argwhere(over)[0]
+            raise ValueError(
+                f"thrust command {float(cmd[i, j])!r} N for thruster {self.vehicle.thrusters[j].name} (vehicle {i}) "
+                f"exceeds the vehicle file's max_thrust {self._max_thrust[j]:g} N (+{THRUST_TOLERANCE:.0%})"
+            )
         self.command = cmd.copy()
 
     # ---------------------------------------------------------------- dynamics
@@ -338,6 +393,7 @@ class Simulator:
         if nsteps <= 0:
             return
         if runner.data is not self.data or runner.model is not self.model:  # replaced: bind the kernel anew
+            self._no_autoreset()
             self._runner = runner = kernel.Runner(self.model, self.data, self.n, _RUNAWAY_SPEED)
             self._native_ready = False
             self._opt = self.model.opt
@@ -355,6 +411,7 @@ class Simulator:
                     mujoco.mj_step(model, data)
                     if runner.check() >= 0:
                         self._check()
+                self._check_warnings()
             finally:
                 self.nu_dot = runner.nudot.copy()
             return
@@ -368,6 +425,7 @@ class Simulator:
                         done += k
                         if runner.ctx.bad >= 0:
                             self._check()
+                        self._check_warnings()
                         continue
                     if k == -1:
                         raise RuntimeError("fluid kernel: parameter size mismatch")
@@ -377,12 +435,33 @@ class Simulator:
                 done += 1
                 if runner.check() >= 0:
                     self._check()
+            self._check_warnings()
         finally:
             self.thrust = runner.thrust.copy()
             self.thruster_state.thrust = self.thrust
             self.nu_dot = runner.nudot.copy()
 
+    def _no_autoreset(self) -> None:
+        """Turn off MuJoCo's silent reset on a bad state (the checks here raise instead)."""
+        self.model.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_AUTORESET)
+
+    def _check_warnings(self) -> None:
+        """Raise :class:`SimulationDiverged` if MuJoCo counted a new bad qacc, qvel or qpos warning."""
+        w = self.data.warning
+        total = sum(int(w[i].number) for i, _, _ in _BAD_WARNINGS)
+        if total <= self._warned:
+            return
+        self._warned = total  # report each once: a caller that repairs the state (the envs) may go on
+        i, what, per = next(b for b in _BAD_WARNINGS if w[b[0]].number)
+        bad = min(int(w[i].lastinfo) // per, self.n - 1)
+        with np.errstate(all="ignore"):
+            eta, nu = self.state()
+        raise SimulationDiverged(
+            self.t, int(bad), eta[bad], nu[bad], f"MuJoCo reported a NaN, Inf or huge {what} (index {w[i].lastinfo})"
+        )
+
     def _check(self) -> None:
+        self._check_warnings()
         qvel = self.data.qvel
         # max |qvel| is NaN (so not < the limit) when any qvel is NaN
         if np.abs(qvel).max() < _RUNAWAY_SPEED and np.isfinite(self.data.qpos).all():

@@ -379,6 +379,28 @@ class TaskCore:
         sim = self.sim
         qpos0, qvel0 = sim.data.qpos.copy(), sim.data.qvel.copy()
         ts0, time0 = sim.thruster_state.copy(), sim.data.time
+        neutral: list[int] = []  # vehicles that diverge even parked (e.g. absurd ballast or current)
+        try:
+            self._step_until_ok(sim, thrust, diverged, neutral, qpos0, qvel0, ts0, time0)
+        finally:
+            if neutral:  # give them back their own parameters (they are terminated: reset redraws them)
+                sim.set_vehicle_parameters(
+                    neutral, coefficients=[self.coefficients[k] for k in neutral],
+                    effects=[self.effects[k] for k in neutral], ballast=[float(self.ballast[k]) for k in neutral],
+                )
+        eta, nu = sim.state()
+        ok = ~diverged
+        self.eta[ok], self.nu[ok] = eta[ok], nu[ok]
+        self.command = thrust
+        self._applied = a
+        return diverged
+
+    def _step_until_ok(
+        self, sim: Simulator, thrust: np.ndarray, diverged: np.ndarray, neutral: list[int],
+        qpos0: np.ndarray, qvel0: np.ndarray, ts0: Any, time0: float,
+    ) -> None:
+        """Step one control period, redoing it with each diverging vehicle parked (and, if it diverges even
+        parked, with neutral parameters for this period): ``diverged`` marks them."""
         while True:
             sim.set_command(np.where(diverged[:, None], 0.0, thrust))
             try:
@@ -386,8 +408,13 @@ class TaskCore:
                 break
             except SimulationDiverged as exc:
                 k = int(exc.vehicle)
-                if diverged[k]:  # a parked vehicle diverging again: give up loudly
+                if k in neutral:  # diverging at rest with neutral parameters: give up loudly
                     raise
+                if diverged[k]:  # diverging at rest: its parameters alone blow up (reported diverged)
+                    neutral.append(k)
+                    sim.set_vehicle_parameters(
+                        [k], coefficients=[self.vehicle.coefficients("final")], effects=[Effects()], ballast=[0.0],
+                    )
                 diverged[k] = True
                 sim.data.qpos[:] = qpos0
                 qvel0.reshape(self.n, 6)[k] = 0.0
@@ -395,12 +422,6 @@ class TaskCore:
                 sim.data.time = time0
                 sim.thruster_state = ts0.copy()
                 mujoco.mj_forward(sim.model, sim.data)
-        eta, nu = sim.state()
-        ok = ~diverged
-        self.eta[ok], self.nu[ok] = eta[ok], nu[ok]
-        self.command = thrust
-        self._applied = a
-        return diverged
 
     def terminations(self, diverged: np.ndarray) -> dict[str, np.ndarray]:
         eta = self.eta

@@ -177,7 +177,10 @@ def test_set_parameters_and_dt_change_take_effect() -> None:
 @pytest.mark.parametrize("backend", ["numpy", pytest.param("c", marks=needs_kernel)])
 def test_absurd_velocity_raises_with_time(backend: str) -> None:
     sim = Simulator(backend=backend)
-    sim.reset(nu=np.array([0.0, 0.0, 0.0, 100.0, 0.0, 0.0]))  # 100 rad/s roll: stays above the runaway limit
+    with pytest.raises(ValueError, match=r"p = 100.0 rad/s"):  # refused where it enters (issue 10)
+        sim.reset(nu=np.array([0.0, 0.0, 0.0, 100.0, 0.0, 0.0]))
+    sim.reset()
+    sim.data.qvel[3] = 100.0  # set behind the simulator's back: 100 rad/s roll stays above the runaway limit
     with pytest.raises(SimulationDiverged, match=r"t = 0\.0100 s \(vehicle 0\): speed above") as info:
         sim.step(10)
     assert info.value.t == pytest.approx(0.01)
@@ -255,8 +258,8 @@ def test_builds_into_a_fresh_cache(tmp_path: os.PathLike[str]) -> None:
     env["AUTOLYCUS_MJ_CACHE"] = str(tmp_path)
     out = _python(_PROBE, env)
     assert out.startswith("True c None")
-    files = os.listdir(tmp_path)
-    assert len(files) == 1 and files[0].startswith("fluid_kernel-"), files  # no temporary files left over
+    files = sorted(os.listdir(tmp_path))  # no temporary files left over: the library and its build record
+    assert len(files) == 2 and files[0].startswith("fluid_kernel-") and files[1] == files[0] + ".json", files
 
 
 @needs_kernel

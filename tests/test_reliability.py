@@ -1,0 +1,182 @@
+"""Issue 10: no file runs code, divergence never passes silently, inputs are validated and never overwritten.
+
+Each test here failed on the code before the issue (the case it names is in the issue's before/after table).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from autolycus_mj import kernel
+from autolycus_mj.effects import Effects
+from autolycus_mj.rollout import ThrustSchedule, run
+from autolycus_mj.simulator import SimulationDiverged, Simulator
+
+ROOT = Path(__file__).resolve().parents[1]
+needs_kernel = pytest.mark.skipif(
+    not kernel.available(), reason=f"compiled fluid kernel unavailable: {kernel.unavailable_reason}"
+)
+needs_cc = pytest.mark.skipif(kernel._compiler() is None, reason="no C compiler")
+
+
+# ------------------------------------------------------------------ item 2: the compiled kernel's cache
+_PLANT = r"""
+#include <stdio.h>
+#include <stdlib.h>
+__attribute__((constructor)) static void planted(void) {
+    const char *p = getenv("AUTOLYCUS_MJ_TEST_MARKER");
+    FILE *f = p ? fopen(p, "w") : NULL;
+    if (f) { fputs("the planted library ran\n", f); fclose(f); }
+}
+int afk_abi(void) { return -1; }
+"""
+
+_PROBE = "from autolycus_mj import kernel\nprint(kernel.available(), '|', kernel.unavailable_reason, '|', kernel.load_note)\n"
+
+
+def _plant(folder: Path, tmp: Path) -> Path:
+    """Compile a library whose constructor writes a marker file, under the kernel's expected name in ``folder``."""
+    cc = kernel._compiler()
+    assert cc is not None
+    src = tmp / "planted.c"
+    src.write_text(_PLANT)
+    folder.mkdir(parents=True, exist_ok=True)
+    target = folder / kernel._library_name(kernel.SOURCE.read_bytes(), cc)
+    subprocess.run([cc, "-shared", "-fPIC", str(src), "-o", str(target)], check=True, capture_output=True)
+    return target
+
+
+def _probe(env_extra: dict[str, str], marker: Path) -> str:
+    env = {k: v for k, v in os.environ.items() if k not in ("AUTOLYCUS_MJ_KERNEL", "AUTOLYCUS_MJ_CACHE")}
+    env.update(env_extra, AUTOLYCUS_MJ_TEST_MARKER=str(marker), PYTHONPATH=str(ROOT))
+    res = subprocess.run([sys.executable, "-c", _PROBE], env=env, capture_output=True, text=True, timeout=180)
+    assert res.returncode == 0, res.stderr
+    return res.stdout.strip()
+
+
+@needs_cc
+def test_planted_library_in_world_writable_cache_is_not_loaded(tmp_path: Path) -> None:
+    cache = tmp_path / "shared-cache"
+    lib = _plant(cache, tmp_path)
+    # a forged build record beside it does not help: the folder itself is writable by others
+    lib.with_name(lib.name + ".json").write_text(json.dumps({"sha256": kernel._sha256(lib)}))
+    os.chmod(cache, 0o777)
+    os.chmod(lib, 0o777)
+    marker = tmp_path / "marker"
+    out = _probe({"AUTOLYCUS_MJ_CACHE": str(cache)}, marker)
+    assert not marker.exists(), "the planted library's constructor ran"
+    ok, reason, note = (s.strip() for s in out.split("|"))
+    assert ok == "True", out  # rebuilt in a fresh private folder and loaded from there
+    assert "mode 0777" in note and "private temporary folder" in note, note
+
+
+@needs_cc
+def test_unwritable_cache_does_not_fall_back_to_a_predictable_tmp_folder(tmp_path: Path) -> None:
+    """The issue's case: ~/.cache not usable, and a library planted in the old $TMPDIR/autolycus_mj-UID folder."""
+    tmpdir = tmp_path / "tmp"
+    old_fallback = tmpdir / f"autolycus_mj-{os.getuid() if hasattr(os, 'getuid') else 0}"
+    lib = _plant(old_fallback, tmp_path)
+    os.chmod(old_fallback, 0o777)
+    os.chmod(lib, 0o777)
+    not_a_folder = tmp_path / "xdg"
+    not_a_folder.write_text("a file where the cache folder should be\n")
+    marker = tmp_path / "marker"
+    out = _probe({"XDG_CACHE_HOME": str(not_a_folder), "TMPDIR": str(tmpdir)}, marker)
+    assert not marker.exists(), "the planted library's constructor ran"
+    assert out.startswith("True"), out
+    assert [p.name for p in tmpdir.iterdir()] == [old_fallback.name]  # the fresh mkdtemp folder was removed
+
+
+@needs_cc
+def test_library_whose_hash_differs_from_its_build_record_is_rebuilt(tmp_path: Path) -> None:
+    cache = tmp_path / "cache"
+    lib = _plant(cache, tmp_path)
+    os.chmod(cache, 0o700)
+    lib.with_name(lib.name + ".json").write_text('{"sha256": "0000"}')
+    marker = tmp_path / "marker"
+    out = _probe({"AUTOLYCUS_MJ_CACHE": str(cache)}, marker)
+    assert not marker.exists(), "the planted library's constructor ran"
+    assert out.startswith("True") and out.endswith("None"), out  # rebuilt in place: the folder is private
+    assert kernel._verified(lib) is None  # now the real kernel, matching its new record
+
+
+def test_private_checks() -> None:
+    assert "not a folder" in str(kernel._private(Path(__file__), folder=True))
+
+
+# ------------------------------------------------------------------ item 3: divergence fails loudly
+DIVERGING = {
+    "ballast 1e12 N": {"ballast": 1e12},
+    "current 1e8 m/s": {"effects": Effects.from_dict({"current": {"vx": 1e8}})},
+}
+BACKENDS = ["numpy", pytest.param("c", marks=needs_kernel)]
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("case", list(DIVERGING))
+def test_divergence_beyond_mujoco_range_raises(
+    case: str, backend: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, caplog: pytest.LogCaptureFixture
+) -> None:
+    monkeypatch.chdir(tmp_path)
+    sim = Simulator(backend=backend, **DIVERGING[case])
+    with caplog.at_level(logging.WARNING, logger="autolycus_mj.mujoco"), pytest.raises(SimulationDiverged) as info:
+        sim.step(100)
+    assert info.value.t == pytest.approx(0.01)  # at the first step, not after 100 silent resets
+    assert "t = 0.0100 s" in str(info.value) and "eta" in str(info.value)
+    assert not (tmp_path / "MUJOCO_LOG.TXT").exists()
+    assert any("QACC" in r.getMessage() for r in caplog.records)  # MuJoCo's warning went to Python logging
+
+
+@needs_kernel
+def test_divergence_inside_the_c_stepping_loop_raises() -> None:
+    sim = Simulator(backend="c")
+    sim.step(5)  # C stepping starts after one step through the bindings
+    assert sim._runner is not None and sim._runner.native and sim._native_ready
+    sim.set_parameters(ballast=1e12)
+    with pytest.raises(SimulationDiverged) as info:
+        sim.step(100)
+    assert info.value.t == pytest.approx(0.06)
+    assert np.isfinite(info.value.t)
+
+
+def test_state_beyond_limits_is_refused_where_it_enters() -> None:
+    sim = Simulator(backend="numpy")
+    with pytest.raises(ValueError, match=r"u = 1000000.0 m/s"):
+        sim.reset(None, np.array([1e6, 0, 0, 0, 0, 0]))
+    with pytest.raises(ValueError, match=r"x = 1e\+20 m"):
+        sim.reset(np.array([1e20, 0, 1, 0, 0, 0]))
+    with pytest.raises(ValueError, match=r"vehicle 0"):
+        sim.reset_vehicles([0], np.zeros(6), np.array([0, 0, 0, np.inf, 0, 0]))
+    with pytest.raises(ValueError, match=r"thrust command 1000000000000.0 N for thruster port .* max_thrust 1.75"):
+        sim.set_command([1e12, 1e12, 0, 0])
+    sim.set_command([1.75 * 1.04, 0, 0, -1.75])  # within the 5 % tolerance
+
+
+def test_schedule_beyond_vehicle_limits_is_refused_before_simulating() -> None:
+    sim = Simulator(backend="numpy")
+    sched = ThrustSchedule.parse("0: 1 1 0 0; 5: 100 1 0 0")
+    with pytest.raises(ValueError, match=r"t = 5 s: port thrust 100.0 N exceeds the vehicle's max_thrust 1.75 N"):
+        run(sim, sched, 10.0)
+    assert sim.t == 0.0  # nothing was simulated
+
+
+def test_env_reports_diverged_for_a_vehicle_that_blows_up() -> None:
+    pytest.importorskip("gymnasium")
+    from envs.vector import DepthVectorEnv
+
+    venv = DepthVectorEnv(num_envs=2, ballast=1e12)
+    venv.reset(seed=0)
+    t0 = venv.task.sim.t
+    for k in range(3):  # step 1 diverges, step 2 is the autoreset, step 3 diverges again (same vehicles)
+        _, _, term, _, info = venv.step(np.zeros((2, 4)))
+        if k != 1:
+            assert info["diverged"].tolist() == [True, True] and term.all()
+    assert venv.task.sim.t > t0  # time runs on (it stood still at 0.01 s before)
