@@ -112,7 +112,7 @@ class Dynamics:
         self.m_total = mrb + ma
         if np.min(np.linalg.eigvalsh(0.5 * (self.m_total + self.m_total.T))) <= 0:
             raise ValueError("the mass matrix M_RB + M_A is not positive definite; check the added-mass coefficients")
-        self.minv = [list(map(float, row)) for row in np.linalg.inv(self.m_total)]
+        self.minv = tuple(tuple(float(v) for v in row) for row in np.linalg.inv(self.m_total))
         # thrust matrix (6 x 4): force along the axis, moment r x F
         cols = []
         for (px, py, pz), (dx, dy, dz) in zip(vehicle.thruster_pos, vehicle.thruster_dir, strict=True):
@@ -149,9 +149,10 @@ class Dynamics:
         return w - self.ballast + self.dB - self.dB_dz * max(z - self.z0, 0.0)
 
     # ------------------------------------------------------------------ right-hand side
-    def rhs(self, t: float, s: Sequence[float], target: Sequence[float]) -> list[float]:
+    def rhs(self, t: float, s: np.ndarray, target: Sequence[float]) -> list[float]:
         """ds/dt with ``target`` the static-mapped delayed thrust command (N, 4)."""
-        x, y, z, phi, th, psi, u, v, w, p, q, r = (float(a) for a in s[:12])
+        sl = s.tolist()
+        x, y, z, phi, th, psi, u, v, w, p, q, r = sl[:12]
         c = self.c
         veh = self.vehicle
         m = veh.m
@@ -175,7 +176,7 @@ class Dynamics:
         ur, vr, wr = u - c0, v - c1, w - c2
         # thrust acting now
         if self.tau > 0.0:
-            thr = [float(a) for a in s[12:16]]
+            thr = sl[12:16]
             dthr = [(target[i] - thr[i]) / self.tau for i in range(4)]
         else:
             thr = [float(a) for a in target]
@@ -259,8 +260,7 @@ class Dynamics:
             f4 += ma[4, 2] * ac2
             f5 += ma[5, 1] * ac1
 
-        fv = (f0, f1, f2, f3, f4, f5)
-        acc = [sum(mi[j] * fv[j] for j in range(6)) for mi in self.minv]
+        acc = [k0 * f0 + k1 * f1 + k2 * f2 + k3 * f3 + k4 * f4 + k5 * f5 for k0, k1, k2, k3, k4, k5 in self.minv]
 
         # kinematics
         xd = r00 * u + r01 * v + r02 * w

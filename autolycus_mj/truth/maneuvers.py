@@ -2,7 +2,7 @@
 
 Every maneuver starts near 2 m depth (``z0 ~ U(1.7, 2.3)`` m unless stated), with a random heading and small
 random initial speeds and attitude (the logger starts while the vehicle still drifts). Switch times are on a
-0.1 s grid. Thrust is clipped to the vehicle's 1.75 N.
+0.1 s grid, commands on a 1 mN grid. Thrust is clipped to the vehicle's 1.75 N.
 """
 
 from __future__ import annotations
@@ -49,7 +49,8 @@ def _steps(rng: np.random.Generator, steps: list[tuple[float, tuple[float, float
     for i, (t, c) in enumerate(steps):
         tt = 0.0 if i == 0 else round(max(t + float(rng.uniform(-shift, shift)), times[-1] + 1.0), 1)
         times.append(tt)
-        cmds.append(tuple(float(np.clip(v * a * rng.uniform(0.95, 1.05), -TMAX, TMAX)) if v else 0.0
+        # commands at the logger's 1 mN resolution, so that the logged command is exactly the one flown
+        cmds.append(tuple(round(float(np.clip(v * a * rng.uniform(0.95, 1.05), -TMAX, TMAX)), 3) if v else 0.0
                           for v in c))  # type: ignore[arg-type]
     return Schedule(times, cmds, duration)
 
