@@ -447,3 +447,182 @@ def test_cli_train_smoke(tmp_path: Path) -> None:
     assert json.loads((out / "metadata.json").read_text())["seed"] == 3
     side = json.loads((tmp_path / "exported.json").read_text())
     assert side["env_id"] == DEPTH and len(side["obs_normalization"]["obs_mean"]) == 15
+
+
+# ------------------------------------------------------------------------------ run folders (issue #10, 5)
+
+TINY = {**SMOKE, "n_envs": 2, "n_steps": 16, "batch_size": 32, "n_epochs": 1, "total_timesteps": 32,
+        "checkpoint_freq": 0, "eval_freq": 0}
+HUGE = str(10**9)  # timesteps for CLI calls that must fail before any training (else the test would hang)
+
+
+def _tiny(**kw) -> TrainConfig:
+    return resolve_config(DEPTH, overrides={**TINY, **kw})
+
+
+def test_train_refuses_a_finished_run_unless_overwrite(smoke_run, tmp_path: Path,
+                                                       capsys: pytest.CaptureFixture[str]) -> None:
+    import shutil
+
+    from autolycus_mj.cli import main
+    from autolycus_mj.training.policies import load_policy
+    from autolycus_mj.training.storage import RunFolderError
+    from autolycus_mj.training.train import train
+
+    run = tmp_path / "run"
+    shutil.copytree(smoke_run.run_dir, run)
+    before = {p: p.read_bytes() for p in run.rglob("*") if p.is_file()}
+    with pytest.raises(RunFolderError, match=r"holds a completed run .*pass --overwrite"):
+        train(_tiny(total_timesteps=10**9), run, progress=False, verbose=0)
+    assert main(["train", "--env", DEPTH, "--out", str(run), "--timesteps", HUGE, "--no-progress"]) == 1
+    assert "holds a completed run" in capsys.readouterr().err
+    assert {p: p.read_bytes() for p in run.rglob("*") if p.is_file()} == before  # untouched
+    res = train(_tiny(seed=11), run, progress=False, verbose=0, overwrite=True)
+    assert res.metadata["seed"] == 11 and json.loads((run / "status.json").read_text())["status"] == "completed"
+    assert json.loads((run / "config.json").read_text())["seed"] == 11
+    assert not (run / "checkpoints" / "last.json").exists()  # the old run's checkpoint went with it
+    assert load_policy(str(run), DEPTH).predict(np.zeros(15, np.float32))[0].shape == (4,)
+
+
+_KILLED_RUN = """
+import json, os, signal, sys
+from stable_baselines3.common.callbacks import BaseCallback
+from autolycus_mj.training.config import resolve_config
+from autolycus_mj.training.train import train
+
+class Kill(BaseCallback):
+    def _on_step(self):
+        if self.num_timesteps >= 64:
+            os.kill(os.getpid(), signal.SIGKILL)
+        return True
+
+cfg = resolve_config("Autolycus-Depth-v0", overrides=json.loads(sys.argv[2]))
+train(cfg, sys.argv[1], progress=False, verbose=0, callbacks=[Kill()], overwrite=True)
+"""
+
+
+def test_killed_run_is_refused_then_cleaned_by_the_next_run(smoke_run, tmp_path: Path) -> None:
+    """A run killed (SIGKILL) midway in a folder that held a finished run: load_policy refuses the folder (and its
+    checkpoint); the next run into it removes the killed run's files, temporary files included, and completes."""
+    import shutil
+    import subprocess
+    import sys
+
+    from autolycus_mj.training.policies import PolicyLoadError, load_policy
+    from autolycus_mj.training.train import train
+
+    run = tmp_path / "run"
+    shutil.copytree(smoke_run.run_dir, run)
+    over = json.dumps({**TINY, "total_timesteps": 10_000, "checkpoint_freq": 32, "seed": 5})
+    proc = subprocess.run([sys.executable, "-c", _KILLED_RUN, str(run), over], capture_output=True, text=True,
+                          timeout=300)
+    assert proc.returncode == -9, proc.stderr[-2000:]
+    assert json.loads((run / "status.json").read_text())["status"] == "running"
+    assert json.loads((run / "config.json").read_text())["seed"] == 5  # the new config ...
+    assert not (run / "policy.json").exists()  # ... never beside the old policy: that went at the start
+    (run / ".policy.x1y2z3.tmp.safetensors").write_bytes(b"half a file")  # as left by a write cut short
+    (run / "checkpoints" / ".last.a1b2c3.tmp.json").write_text("{")
+    for target in (run, run / "checkpoints" / "last.json"):
+        with pytest.raises(PolicyLoadError, match=r"not completed \(status 'running': no process holds its lock: "
+                                                  r"the training was killed\)"):
+            load_policy(str(target), DEPTH)
+    res = train(_tiny(seed=6), run, progress=False, verbose=0)  # no --overwrite needed for a killed run
+    assert res.metadata["status"] == "completed"
+    assert not [p for p in run.rglob(".*") if p.name != ".lock"]  # temporary files cleaned
+    assert json.loads((run / "config.json").read_text())["seed"] == 6
+    assert not (run / "checkpoints" / "last.json").exists()  # the killed run's checkpoint is gone too
+    load_policy(str(run), DEPTH)
+
+
+_HOLD_LOCK = """
+import sys, time
+from autolycus_mj.training.storage import RunWriter
+with RunWriter(sys.argv[1]):
+    print("locked", flush=True)
+    time.sleep(120)
+"""
+
+
+def test_second_writer_fails_at_once(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    import subprocess
+    import sys
+
+    from autolycus_mj.cli import main
+    from autolycus_mj.training.policies import PolicyLoadError, load_policy
+    from autolycus_mj.training.storage import RunBusyError
+    from autolycus_mj.training.train import train
+
+    run = tmp_path / "run"
+    holder = subprocess.Popen([sys.executable, "-c", _HOLD_LOCK, str(run)], stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "locked"
+        assert main(["train", "--env", DEPTH, "--out", str(run), "--timesteps", HUGE, "--no-progress"]) == 1
+        assert f"is being written by another process (status 'running', lock held: pid {holder.pid}" in (
+            capsys.readouterr().err)
+        with pytest.raises(RunBusyError, match="being written by another process"):
+            train(_tiny(), run, progress=False, verbose=0, overwrite=True)
+        with pytest.raises(PolicyLoadError, match=r"status 'running': it is being written now"):
+            load_policy(str(run), DEPTH)
+        assert sorted(p.name for p in run.iterdir()) == [".lock", "status.json"]  # nothing of ours mixed in
+    finally:
+        holder.kill()
+        holder.wait()
+
+
+def test_output_paths_are_checked_before_any_work(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    import os
+    import subprocess
+
+    from autolycus_mj.cli import main
+
+    def train_cli(out: Path, *extra: str) -> str:
+        assert main(["train", "--env", DEPTH, "--out", str(out), "--timesteps", HUGE, "--no-progress", *extra]) == 1
+        return capsys.readouterr().err
+
+    f = tmp_path / "afile"
+    f.write_text("x")
+    assert "is an existing file, not a folder" in train_cli(f)
+    assert f"{f} is a file, not a folder" in train_cli(f / "run")
+    foreign = tmp_path / "home"
+    foreign.mkdir()
+    (foreign / "notes.txt").write_text("mine")
+    assert "holds files that are not a run's (notes.txt)" in train_cli(foreign)
+    assert train_cli(foreign, "--overwrite")  # --overwrite never deletes files that are not a run's
+    assert [p.name for p in foreign.iterdir()] == ["notes.txt"]
+    (tmp_path / "exp.json").write_text("{}")
+    assert "exp.json exists; pass --overwrite" in train_cli(tmp_path / "r2", "--export", str(tmp_path / "exp"))
+    assert not (tmp_path / "r2").exists()
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    if os.geteuid() == 0:  # root ignores permission bits: make the folder immutable instead, if possible
+        if subprocess.run(["chattr", "+i", str(ro)], capture_output=True).returncode != 0:
+            pytest.skip("cannot make a read-only folder as root here (chattr +i failed)")
+    else:
+        ro.chmod(0o555)
+    try:
+        assert f"{ro} is not writable" in train_cli(ro / "run")
+    finally:
+        if os.geteuid() == 0:
+            subprocess.run(["chattr", "-i", str(ro)], check=True)
+        else:
+            ro.chmod(0o755)
+
+
+def test_timesteps_round_up_to_whole_rollouts(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """Issue #14: the progress bar's total (SB3 reads the total_timesteps passed to learn) equals the steps run."""
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    from autolycus_mj.training.train import train
+
+    class Record(BaseCallback):
+        def _on_training_start(self) -> None:
+            self.total = self.locals["total_timesteps"]
+
+        def _on_step(self) -> bool:
+            return True
+
+    rec = Record()
+    res = train(_tiny(total_timesteps=40), tmp_path / "run", progress=False, verbose=1, callbacks=[rec])
+    assert rec.total == res.model.num_timesteps == 64  # 2 whole rollouts of 2 vehicles x 16 steps
+    assert res.metadata["total_timesteps"] == 64 and res.metadata["requested_timesteps"] == 40
+    assert "total_timesteps 40 rounded up to 64 = 2 whole rollouts of 2 vehicles x 16 steps" in capsys.readouterr().out
