@@ -98,7 +98,8 @@ def run_task(env_id: str, args: argparse.Namespace) -> dict[str, Any]:
 
         out = Path(args.out) / env_id.split("-")[1].lower()
         t0 = time.perf_counter()
-        result = train(cfg, out, progress=not args.no_progress, verbose=1, evaluator=evaluator, stop_condition=stop)
+        result = train(cfg, out, progress=not args.no_progress, verbose=1, evaluator=evaluator, stop_condition=stop,
+                       overwrite=True)  # the bench's own output folder: a rerun replaces it
         report["train_wall_s"] = round(time.perf_counter() - t0, 1)
         report["timesteps"] = result.metadata["timesteps"]
         report["seed"] = result.metadata["seed"]
@@ -114,8 +115,8 @@ def run_task(env_id: str, args: argparse.Namespace) -> dict[str, Any]:
         if args.export:
             stem = f"{env_id.split('-')[1].lower()}_ppo"
             dest = Path(__file__).resolve().parents[1] / "training" / "policies" / stem
-            export_policy(out, dest, env_id)
-            files = (dest.with_suffix(".zip"), dest.with_suffix(".json"))
+            export_policy(out, dest, env_id, overwrite=True)
+            files = (dest.with_suffix(".safetensors"), dest.with_suffix(".json"))
             report["exported"] = {p.name: p.stat().st_size for p in files}
             print(f"exported {report['exported']}")
     policies: list[Any] = [("ppo", predictor), *BASELINES]
