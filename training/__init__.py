@@ -5,6 +5,9 @@
   checkpoints; the ``autolycus-mj train`` command is in :mod:`.cli`;
 - :mod:`.policies`: ``load_policy(name, env_id)`` for the shipped PPO policies (``policies/``), saved runs and
   the classical controllers; importing it registers ``"ppo"`` in ``autolycus_mj.envs.controllers``;
+- :mod:`.storage`: policy files (``NAME.safetensors`` weights + ``NAME.json`` spec; nothing is unpickled) and run
+  folders (lock, ``status.json`` with a manifest of file hashes, pre-flight checks of output paths);
+- :mod:`.legacy`: ``autolycus-mj policy convert OLD --trust-pickle --out NEW`` for old pickled SB3 files you trust;
 - :mod:`.evaluation`: controller comparison (``autolycus-mj compare``): table, JSON, plot.
 
 This package imports nothing heavy: torch and stable-baselines3 load only when a model is trained or loaded.
