@@ -626,3 +626,19 @@ def test_timesteps_round_up_to_whole_rollouts(tmp_path: Path, capsys: pytest.Cap
     assert rec.total == res.model.num_timesteps == 64  # 2 whole rollouts of 2 vehicles x 16 steps
     assert res.metadata["total_timesteps"] == 64 and res.metadata["requested_timesteps"] == 40
     assert "total_timesteps 40 rounded up to 64 = 2 whole rollouts of 2 vehicles x 16 steps" in capsys.readouterr().out
+
+
+def test_compare_checks_its_outputs_before_evaluating(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from autolycus_mj.cli import main
+    from autolycus_mj.training.policies import SHIPPED_DIR, export_policy
+
+    export_policy(SHIPPED_DIR / "depth_ppo.json", tmp_path / "mine")
+    before = (tmp_path / "mine.json").read_bytes()
+    args = ["compare", "--env", DEPTH, "--episodes", "100000"]  # would take hours if the check came after
+    assert main([*args, "--policies", "pid", str(tmp_path / "mine.json"), "--json", str(tmp_path / "mine.json")]) == 1
+    assert "is one of the input policy files" in capsys.readouterr().err
+    assert (tmp_path / "mine.json").read_bytes() == before
+    assert main([*args, "--policies", "pid", "--json", str(tmp_path)]) == 1
+    assert "is a folder, not a file" in capsys.readouterr().err
+    assert main([*args, "--policies", "pid", "--plot", str(tmp_path / "mine.json" / "x.png")]) == 1
+    assert "is a file, not a folder" in capsys.readouterr().err

@@ -119,6 +119,23 @@ def _convert(args: argparse.Namespace) -> int:
     return 0
 
 
+def _check_report_paths(outputs: list[Path], policies: list[str]) -> None:
+    """Before any evaluation: each report path is writable, not a folder, and not one of the input files."""
+    from .storage import check_output_file, spec_paths
+
+    inputs = set()
+    for name in policies:
+        p = Path(name)
+        if p.exists():
+            inputs |= {q.resolve() for q in (p, *spec_paths(p))}
+            if p.is_dir():
+                inputs |= {q.resolve() for q in p.rglob("*")}
+    for out in outputs:
+        if out.resolve() in inputs:
+            raise ValueError(f"output {out} is one of the input policy files; choose another path")
+        check_output_file(out, overwrite=True)
+
+
 def _compare(args: argparse.Namespace) -> int:
     from .config import TEST_SEED_BASE, check_env_id
     from .evaluation import compare, format_table, plot_comparison, write_json
@@ -126,6 +143,7 @@ def _compare(args: argparse.Namespace) -> int:
     check_env_id(args.env)
     if args.episodes < 1:
         raise ValueError(f"--episodes must be >= 1, got {args.episodes}")
+    _check_report_paths([p for p in (args.json, args.plot) if p is not None], args.policies)
     env_kwargs = {"randomize": not args.no_randomize}
     seed_base = TEST_SEED_BASE if args.seed_base is None else args.seed_base
     results = compare(args.env, args.policies, args.episodes, seed_base=seed_base, env_kwargs=env_kwargs)
