@@ -64,6 +64,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     d.add_argument("--maneuvers", help="comma-separated campaign maneuvers (default: the generator's)")
     d.add_argument("--candidates", help="comma-separated candidate effects for diagnose (default: all)")
     d.add_argument("--max-effects", type=int, default=3)
+    d.add_argument("--generator", default="auto", choices=("auto", "truth", "synth"),
+                   help="random campaigns: autolycus_mj.truth.campaign (independent equations; 'auto' picks it when "
+                   "installed) or identification.synthesize_campaign (the model's own; faster to diagnose)")
     d.add_argument("--no-report", action="store_true", help="campaign folders: diagnosis.json only")
     _common(d)
     d.set_defaults(func=_cmd_diagnose)
@@ -142,9 +145,10 @@ def _cmd_diagnose(args: argparse.Namespace) -> int:
     if args.campaigns is not None:
         tasks = diagnosis.build_random_tasks(args.campaigns, args.seed, effects=_split(args.effects),
                                              maneuvers=_split(args.maneuvers), candidates=_split(args.candidates),
-                                             max_effects=args.max_effects)
-        margs = {"campaigns": args.campaigns, "seed": args.seed, "effects": args.effects,
-                 "maneuvers": args.maneuvers, "candidates": args.candidates, "max_effects": args.max_effects}
+                                             max_effects=args.max_effects, generator=args.generator)
+        margs = {"generator": tasks[0].payload["generator"], "campaigns": args.campaigns, "seed": args.seed,
+                 "effects": args.effects, "maneuvers": args.maneuvers, "candidates": args.candidates,
+                 "max_effects": args.max_effects}
         summary, failed = _run("diagnose", args, tasks, lambda f, t, r: diagnosis.summarize_random(
             f, t, r, plot=not args.no_plot), margs)
         print(f"effect named first correct in {summary['top_correct']} of {summary['ok']} campaigns; "

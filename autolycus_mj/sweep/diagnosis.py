@@ -54,11 +54,12 @@ RECORDING_SUFFIXES = (".csv", ".parquet")
 
 def build_random_tasks(n: int, seed: int, *, effects: Sequence[str] | None = None,
                        maneuvers: Sequence[str] | None = None, candidates: Sequence[str] | None = None,
-                       max_effects: int = 3, channel_sets: Sequence[Sequence[str]] = CHANNEL_SETS) -> list[Task]:
-    """``n`` campaigns drawn from ``seed`` (effects: which concealed effects to cycle through, default all)."""
+                       max_effects: int = 3, channel_sets: Sequence[Sequence[str]] = CHANNEL_SETS,
+                       generator: str = "auto") -> list[Task]:
+    """``n`` campaigns drawn from ``seed`` (effects: which concealed effects to cycle through, default all);
+    ``generator``: ``"truth"`` (``autolycus_mj.truth.campaign``), ``"synth"`` (``synthesize_campaign``, the
+    model's own equations: faster to diagnose) or ``"auto"`` (truth when installed)."""
     from autolycus_mj.effects import EFFECT_PARAMETERS
-    from autolycus_mj.identification import MANEUVERS as SYNTH_MANEUVERS
-
     if n < 1:
         raise ValueError(f"--campaigns must be >= 1, got {n}")
     labels = list(effects) if effects else list(RANGES)
@@ -68,11 +69,19 @@ def build_random_tasks(n: int, seed: int, *, effects: Sequence[str] | None = Non
     for c in candidates or ():
         if c not in EFFECT_PARAMETERS:
             raise KeyError(f"--candidates: unknown effect {c!r} (known: {', '.join(EFFECT_PARAMETERS)})")
-    for m in maneuvers or ():
-        if m not in SYNTH_MANEUVERS:
-            raise KeyError(f"--maneuvers: unknown maneuver {m!r} (known: {', '.join(SYNTH_MANEUVERS)})")
     if max_effects < 1:
         raise ValueError(f"--max-effects must be >= 1, got {max_effects}")
+    if generator not in ("auto", "truth", "synth"):
+        raise ValueError(f"--generator {generator!r}: choose auto, truth or synth")
+    if generator == "auto":
+        generator = "truth" if _truth_generator() is not None else "synth"
+    if generator == "truth" and _truth_generator() is None:
+        raise RuntimeError("--generator truth: autolycus_mj.truth.campaign is not available in this installation")
+    known = _maneuver_names(generator)
+    for m in maneuvers or ():
+        if m not in known:
+            raise KeyError(f"--maneuvers: unknown maneuver {m!r} for the {generator} generator (known: "
+                           f"{', '.join(known)})")
     rng = np.random.default_rng(seed)
     tasks = []
     for i in range(n):
@@ -84,8 +93,19 @@ def build_random_tasks(n: int, seed: int, *, effects: Sequence[str] | None = Non
         tasks.append(Task(f"campaign{i:04d}", "autolycus_mj.sweep.diagnosis:run_random", {
             "index": i, "effect": true, "parameters": params, "noise": noise, "channels": chans, "seed": cseed,
             "maneuvers": list(maneuvers) if maneuvers else None,
-            "candidates": list(candidates) if candidates else None, "max_effects": int(max_effects)}))
+            "candidates": list(candidates) if candidates else None, "max_effects": int(max_effects),
+            "generator": generator}))
     return tasks
+
+
+def _maneuver_names(generator: str) -> list[str]:
+    if generator == "truth":
+        from autolycus_mj.truth import MANEUVERS as TRUTH_MANEUVERS
+
+        return list(TRUTH_MANEUVERS)
+    from autolycus_mj.identification import MANEUVERS as SYNTH_MANEUVERS
+
+    return list(SYNTH_MANEUVERS)
 
 
 def _truth_generator() -> Any | None:
@@ -100,24 +120,18 @@ def _truth_generator() -> Any | None:
 def _make_campaign(p: Mapping[str, Any], folder: Path) -> tuple[list[Path], list[Path], str]:
     """Write the campaign's recordings into ``folder``; (recordings, holdout, generator name)."""
     spec = {p["effect"]: dict(p["parameters"])} if p["effect"] != "none" else None
-    gen = _truth_generator()
-    kw: dict[str, Any] = {"seed": p["seed"], "channels": list(p["channels"])}
-    if gen is not None:
-        import inspect
-
-        accepted = inspect.signature(gen).parameters
-        extra = {"noise": p["noise"], **({"maneuvers": p["maneuvers"]} if p["maneuvers"] else {})}
-        missing = [k for k in extra if k not in accepted]
-        if missing:
-            raise TypeError(f"autolycus_mj.truth.campaign takes no {missing} argument(s); the campaign draw needs "
-                            "them")
-        gen(folder, effects=spec, **kw, **extra)
-        recs, hold = campaign_files(folder)
-        return recs, hold, "autolycus_mj.truth.campaign"
+    kw: dict[str, Any] = {"seed": p["seed"], "channels": list(p["channels"]), "noise": p["noise"]}
+    if p["maneuvers"]:
+        kw["maneuvers"] = list(p["maneuvers"])
+    if p["generator"] == "truth":
+        gen = _truth_generator()
+        if gen is None:
+            raise RuntimeError("this worker has no autolycus_mj.truth.campaign (install the same version everywhere)")
+        camp_t = gen(folder, effects=spec, **kw)
+        return list(camp_t.recordings), list(camp_t.holdout), "autolycus_mj.truth.campaign"
     from autolycus_mj.identification import synthesize_campaign
 
-    camp = synthesize_campaign(spec, noise=p["noise"], **kw, **({"maneuvers": p["maneuvers"]} if p["maneuvers"]
-                                                                 else {}))
+    camp = synthesize_campaign(spec, **kw)
     camp.write(folder, truth_dir=folder.parent / "truth-not-sent")
     recs, hold = campaign_files(folder)
     return recs, hold, "identification.synthesize_campaign"
