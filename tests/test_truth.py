@@ -126,7 +126,7 @@ def test_steady_values_agree_with_simulator_and_thesis(vehicle, name):
     eta0 = [0.0, 0.0, 2.0, 0.0, 0.0, 0.3]
     mine = _steady(_truth(vehicle, sched, eta0, ballast=ballast), what)
     theirs = _steady(_project(sched, eta0, ballast=ballast), what)
-    assert mine == pytest.approx(theirs, rel=0.02), (name, mine, theirs)
+    assert mine == pytest.approx(theirs, rel=0.005), (name, mine, theirs)  # measured: < 0.01 %
     assert mine == pytest.approx(thesis, rel=0.05), (name, mine, thesis)
 
 
@@ -144,7 +144,8 @@ CROSS_SCHEDULE = Schedule([0.0, 1.0, 12.0, 20.0, 28.0],
 
 @pytest.mark.parametrize("case", list(CROSS_EFFECTS))
 def test_trajectories_with_effects_agree_with_simulator(vehicle, case):
-    """Whole trajectories (every channel) within 2 % of its range: both implementations mean the same physics."""
+    """Whole trajectories (every channel) within 1 % of its range (measured: <= 0.3 %, the simulator's
+    semi-implicit Euler at 5 ms): both implementations mean the same physics by every effect's parameters."""
     eta0 = [0.0, 0.0, 2.0, 0.0, 0.0, 0.4]
     eff = CROSS_EFFECTS[case]
     mine = _truth(vehicle, CROSS_SCHEDULE, eta0, ballast=0.1, effects=eff)
@@ -155,7 +156,33 @@ def test_trajectories_with_effects_agree_with_simulator(vehicle, case):
     span = np.ptp(mine, axis=0)
     span[IX["psi"]] = max(span[IX["psi"]], 0.5)
     rel = err.max(axis=0) / np.maximum(span, 1e-3)
-    bad = {STATE[i]: f"{rel[i]:.1%}" for i in range(12) if rel[i] > 0.02 and span[i] > 1e-3}
+    bad = {STATE[i]: f"{rel[i]:.1%}" for i in range(12) if rel[i] > 0.01 and span[i] > 1e-3}
+    assert not bad, (case, bad)
+
+
+OUTSIDE_AS_TERMS = {
+    # truth effect outside the library -> the same force as the project's free-form terms (autolycus_mj.force_terms)
+    "hull_lift": ({"hull_lift": {"Zuw": -20.0, "Muw": 3.0}}, {"Z_u*w": -20.0, "M_u*w": 3.0}),
+    "bent_fin": ({"bent_fin": {"Muu": 2.0}}, {"M_u|u|": 2.0}),
+    "yaw_bias": ({"yaw_bias": {"N0": 0.03}}, {"N_1": 0.03}),
+}
+
+
+@pytest.mark.parametrize("case", list(OUTSIDE_AS_TERMS))
+def test_outside_effects_agree_with_the_simulators_force_terms(vehicle, case):
+    mine_eff, terms = OUTSIDE_AS_TERMS[case]
+    sched = Schedule([0.0, 1.0, 15.0], [(0, 0, 0, 0), (1.4, 1.5, 0.6, 0.5), (1.0, 0.8, -0.3, -0.3)], 30.0)
+    eta0 = [0.0, 0.0, 2.0, 0.0, 0.0, 0.0]
+    mine = _truth(vehicle, sched, eta0, effects=mine_eff)
+    theirs = _project(sched, eta0, effects={"terms": terms})
+    base = _truth(vehicle, sched, eta0)
+    span = np.ptp(mine, axis=0)
+    moved = np.abs(mine - base).max(axis=0)
+    assert moved.max() > 0.01, case  # the effect does something
+    err = np.abs(mine - theirs)
+    err[:, IX["psi"]] = np.abs((mine[:, IX["psi"]] - theirs[:, IX["psi"]] + np.pi) % (2 * np.pi) - np.pi)
+    rel = err.max(axis=0) / np.maximum(span, 1e-3)
+    bad = {STATE[i]: f"{rel[i]:.1%}" for i in range(12) if rel[i] > 0.01 and span[i] > 1e-3}
     assert not bad, (case, bad)
 
 
