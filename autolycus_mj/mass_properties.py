@@ -45,7 +45,6 @@ import argparse
 import csv
 import math
 import os
-import tomllib
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -364,30 +363,20 @@ def default_vehicle_path() -> Path:
     )
 
 
-def _load_toml(path: Path) -> dict[str, Any]:
-    with path.open("rb") as fh:
-        return tomllib.load(fh)
-
-
 def mass_settings(vehicle_toml: str | os.PathLike[str]) -> tuple[Path, dict[str, bool]]:
-    """Components CSV path (relative to the toml) and the [mass] switches of a vehicle file."""
-    path = Path(vehicle_toml)
-    data = _load_toml(path)
-    mass = data.get("mass")
-    if not isinstance(mass, dict) or "components" not in mass:
-        raise ValueError(f"{path}: [mass] table with 'components' is required")
-    csv_path = (path.parent / str(mass["components"])).resolve()
+    """Components CSV path (relative to the toml) and the [mass] switches of a vehicle file (read and validated by
+    :func:`autolycus_mj.vehicle.load_vehicle`, the one reader of vehicle files)."""
+    from .vehicle import load_vehicle
+
+    vehicle = load_vehicle(vehicle_toml)
     settings: dict[str, bool] = {}
     for key, default in (
         ("include_item_8", True),
         ("force_even_heel", True),
         ("products_of_inertia", False),
     ):
-        value = mass.get(key, default)
-        if not isinstance(value, bool):
-            raise ValueError(f"{path}: [mass].{key} must be true or false, got {value!r}")
-        settings[key] = value
-    return csv_path, settings
+        settings[key] = bool(vehicle.mass_options.get(key, default))
+    return vehicle.components.resolve(), settings
 
 
 def vehicle_mass_properties(vehicle_toml: str | os.PathLike[str]) -> MassProperties:

@@ -144,25 +144,18 @@ def estimate(geometry: Mapping[str, float], *, rho: float, mass: float) -> dict[
 # ---------------------------------------------------------------------------------------------
 
 
-def _value(entry: Any) -> Any:
-    return entry["value"] if isinstance(entry, dict) and "value" in entry else entry
-
-
 def from_vehicle(vehicle_toml: str | Path) -> tuple[dict[str, float], dict[str, float]]:
-    """(estimated, listed strip set) for a vehicle file; mass from its component table."""
-    import tomllib
-
+    """(estimated, listed strip set) for a vehicle file, read and validated by :func:`vehicle.load_vehicle`;
+    mass from its component table."""
     from autolycus_mj import mass_properties
+    from autolycus_mj.vehicle import load_vehicle
 
-    path = Path(vehicle_toml)
-    with path.open("rb") as fh:
-        data = tomllib.load(fh)
-    geometry = {k: float(_value(v)) for k, v in data.get("geometry", {}).items() if k in GEOMETRY_KEYS}
-    rho = float(_value(data["environment"]["rho"]))
-    mass = mass_properties.vehicle_mass_properties(path).mass
-    listed_raw = data.get("coefficients", {}).get("strip", {})
-    listed = {k: float(_value(v)) for k, v in listed_raw.items()}
-    return estimate(geometry, rho=rho, mass=mass), listed
+    vehicle = load_vehicle(vehicle_toml)
+    geometry = {k: float(v) for k, v in vehicle.geometry.items() if k in GEOMETRY_KEYS}
+    mass = mass_properties.vehicle_mass_properties(vehicle.path).mass
+    strip = vehicle.coefficient_sets.get("strip")
+    listed = {k: v for k, v in strip.as_dict().items() if k in COEFFICIENT_KEYS} if strip is not None else {}
+    return estimate(geometry, rho=vehicle.rho, mass=mass), listed
 
 
 def _cmd_strip_theory(args: argparse.Namespace) -> int:

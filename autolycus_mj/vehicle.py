@@ -28,6 +28,7 @@ __all__ = [
     "VehicleFileError",
     "default_vehicle_path",
     "load_vehicle",
+    "read_vehicle_toml",
 ]
 
 THRUSTER_NAMES: tuple[str, ...] = ("port", "stbd", "fore", "aft")
@@ -84,6 +85,19 @@ GEOMETRY_UNITS: dict[str, str] = {
     "casing_base_cd": "1",
     "casing_y": "m",
 }
+
+
+# Plausible ranges (SI) of the vehicle file's quantities: values outside are refused, because they are almost
+# always a unit slip (millimetres for metres, percent for a fraction, kg/L for kg/m^3) that would otherwise give
+# a model off by orders of magnitude (a hull radius in mm gave Yvd = -1.8e7 kg) without any error.
+RHO_RANGE = (500.0, 2000.0)  # kg/m^3: fresh water 1000, sea water 1025; any liquid a vehicle swims in
+G_RANGE = (1.0, 30.0)  # m/s^2: Earth 9.81 (other bodies, centrifuges: edit this range deliberately)
+LENGTH_RANGE = (0.05, 100.0)  # m: overall length
+MAX_BALLAST = 1e5  # N: |W - B|
+MAX_THRUST_RANGE = (1e-6, 1e5)  # N per thruster
+MAX_COEFFICIENT = 1e6  # |any hydrodynamic coefficient| in SI
+DRAG_COEFFICIENT_RANGE = (0.0, 5.0)  # dimensionless drag coefficients (cd)
+FRICTION_COEFFICIENT_RANGE = (0.0, 0.1)  # skin friction (cf)
 
 
 class VehicleFileError(ValueError):
@@ -236,6 +250,8 @@ def _quantity(path: Path, key: str, raw: Any, unit: str, *, shape: int | None = 
 
 
 def _check_keys(path: Path, where: str, table: Mapping[str, Any], required: set[str], optional: set[str]) -> None:
+    if not isinstance(table, Mapping):
+        raise VehicleFileError(f"{path}: [{where}] must be a table, got {table!r}")
     missing = required - set(table)
     if missing:
         raise VehicleFileError(f"{path}: [{where}] is missing key(s) {sorted(missing)}")
@@ -253,6 +269,11 @@ def parse_coefficients(path: Path, set_name: str, table: Mapping[str, Any]) -> t
     sources: dict[str, str] = {}
     for key, raw in table.items():
         v = _quantity(path, f"{where}.{key}", raw, COEFFICIENT_UNITS[key])
+        if abs(v) > MAX_COEFFICIENT:
+            raise VehicleFileError(
+                f"{path}: {where}.{key} = {v:g} {COEFFICIENT_UNITS[key]} is implausibly large (|value| > "
+                f"{MAX_COEFFICIENT:g}); check its unit"
+            )
         if key in NEGATIVE_COEFFICIENTS and v > 0:
             raise VehicleFileError(
                 f"{path}: {where}.{key} = {v} has the wrong sign: SNAME added-mass and damping "
@@ -263,16 +284,71 @@ def parse_coefficients(path: Path, set_name: str, table: Mapping[str, Any]) -> t
     return Coefficients(**values), sources
 
 
-def load_vehicle(path: str | Path | None = None) -> Vehicle:
-    """Load and validate a vehicle file (default: the packaged Autolycus file)."""
-    path = Path(path) if path is not None else default_vehicle_path()
+def read_vehicle_toml(path: str | Path) -> dict[str, Any]:
+    """The raw TOML of a vehicle file; every failure is a :class:`VehicleFileError` naming the file.
+
+    Only :func:`load_vehicle` should use this: everything else gets a validated :class:`Vehicle`.
+    """
+    path = Path(path)
     try:
-        with open(path, "rb") as fh:
-            doc = tomllib.load(fh)
+        raw = path.read_bytes()
     except FileNotFoundError:
         raise VehicleFileError(f"vehicle file {path} does not exist") from None
+    except IsADirectoryError:
+        raise VehicleFileError(f"vehicle file {path} is a folder, not a TOML file") from None
+    except OSError as exc:
+        raise VehicleFileError(f"vehicle file {path} cannot be read: {exc.strerror}") from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line = raw[: exc.start].count(b"\n") + 1
+        raise VehicleFileError(
+            f"{path}: not UTF-8 text (byte 0x{raw[exc.start]:02x} at line {line}); save the file as UTF-8"
+        ) from None
+    try:
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise VehicleFileError(f"{path}: not valid TOML: {exc}") from None
+
+
+def _in_range(path: Path, key: str, v: float, lo: float, hi: float, unit: str, hint: str = "") -> None:
+    if not lo <= v <= hi:
+        raise VehicleFileError(
+            f"{path}: {key} = {v:g}{' ' + unit if unit else ''} is outside the plausible range [{lo:g}, {hi:g}]"
+            + (f" {unit}" if unit else "")
+            + (f" ({hint})" if hint else "")
+        )
+
+
+def _check_geometry(path: Path, geo: Mapping[str, float]) -> None:
+    """Lengths and radii in metres relative to the overall length; drag coefficients dimensionless."""
+    length = geo["length"]
+    _in_range(path, "geometry.length", length, *LENGTH_RANGE, "m", "lengths are in metres")
+    for k, v in geo.items():
+        if k == "length":
+            continue
+        where = f"geometry.{k}"
+        if GEOMETRY_UNITS[k] == "m":
+            # radii at most half the length, the rest at most the length (+ 5 %): millimetres fail this
+            hi = 0.5 * length if k.endswith("radius") else 1.05 * length
+            lo = 1e-4 if k in ("hull_radius", "hull_length") else 0.0
+            _in_range(path, where, v, lo, hi, "m", f"relative to length = {length:g} m; lengths are in metres")
+        elif k.endswith("_cf"):
+            _in_range(path, where, v, *FRICTION_COEFFICIENT_RANGE, "", "a skin-friction coefficient, not percent")
+        else:
+            _in_range(path, where, v, *DRAG_COEFFICIENT_RANGE, "", "a drag coefficient, not percent")
+
+
+def load_vehicle(path: str | Path | None = None) -> Vehicle:
+    """Load and validate a vehicle file (default: the packaged Autolycus file).
+
+    This is the one reader of vehicle files: the simulator, the envs, identification, ``strip-theory`` and
+    ``model`` all go through it. Besides keys, units and signs it checks plausible physical ranges
+    (:data:`RHO_RANGE`, :data:`G_RANGE`, lengths relative to the overall length, thrust, ballast, coefficient
+    magnitudes) and that the component table exists.
+    """
+    path = Path(path) if path is not None else default_vehicle_path()
+    doc = read_vehicle_toml(path)
 
     _check_keys(
         path, "top level", doc, {"schema", "name", "environment", "mass", "geometry", "thrusters", "coefficients"},
@@ -289,6 +365,8 @@ def load_vehicle(path: str | Path | None = None) -> Vehicle:
     for k, v in (("rho", rho), ("g", g)):
         if v <= 0:
             raise VehicleFileError(f"{path}: environment.{k} = {v} must be positive")
+    _in_range(path, "environment.rho", rho, *RHO_RANGE, "kg/m^3", "water is about 1000 kg/m^3")
+    _in_range(path, "environment.g", g, *G_RANGE, "m/s^2")
 
     mass = doc["mass"]
     _check_keys(
@@ -305,7 +383,12 @@ def load_vehicle(path: str | Path | None = None) -> Vehicle:
             if not isinstance(mass[k], bool):
                 raise VehicleFileError(f"{path}: mass.{k} = {mass[k]!r} must be true or false")
             options[k] = mass[k]
-    components = path.parent / str(mass["components"])
+    if not isinstance(mass["components"], str) or not mass["components"].strip():
+        raise VehicleFileError(f"{path}: mass.components = {mass['components']!r} must be a file name")
+    components = path.parent / mass["components"]
+    if not components.is_file():
+        raise VehicleFileError(f"{path}: mass.components: component table {components} does not exist")
+    _in_range(path, "mass.ballast", abs(ballast), 0.0, MAX_BALLAST, "N", "|W - B| in newtons")
 
     geo = doc["geometry"]
     _check_keys(path, "geometry", geo, set(GEOMETRY_UNITS), set())
@@ -313,6 +396,10 @@ def load_vehicle(path: str | Path | None = None) -> Vehicle:
     for k, v in geometry.items():
         if v < 0:
             raise VehicleFileError(f"{path}: geometry.{k} = {v} must not be negative")
+    _check_geometry(path, geometry)
+    length = geometry["length"]
+    for k, v in (("cb_y", cb_y), ("cb_z", cb_z)):
+        _in_range(path, f"mass.{k}", abs(v), 0.0, 0.5 * length, "m", f"|{k}| within half the length {length:g} m")
 
     thr = doc["thrusters"]
     _check_keys(path, "thrusters", thr, set(THRUSTER_NAMES), set())
@@ -321,6 +408,11 @@ def load_vehicle(path: str | Path | None = None) -> Vehicle:
         t = thr[name]
         _check_keys(path, f"thrusters.{name}", t, {"position", "direction", "max_thrust"}, set())
         pos = _quantity(path, f"thrusters.{name}.position", t["position"], "m", shape=3)
+        if max(abs(x) for x in pos) > 0.75 * length:
+            raise VehicleFileError(
+                f"{path}: thrusters.{name}.position {list(pos)} m is outside the vehicle (length {length:g} m); "
+                f"positions are in metres"
+            )
         raw_d = t["direction"]
         ok = isinstance(raw_d, list) and all(isinstance(x, int | float) and not isinstance(x, bool) for x in raw_d)
         d = np.asarray(raw_d, dtype=float) if ok else np.zeros(0)
@@ -329,6 +421,7 @@ def load_vehicle(path: str | Path | None = None) -> Vehicle:
         tmax = _quantity(path, f"thrusters.{name}.max_thrust", t["max_thrust"], "N")
         if tmax <= 0:
             raise VehicleFileError(f"{path}: thrusters.{name}.max_thrust = {tmax} must be positive")
+        _in_range(path, f"thrusters.{name}.max_thrust", tmax, *MAX_THRUST_RANGE, "N")
         thrusters.append(Thruster(name, pos, tuple(float(x) for x in d), tmax))  # type: ignore[arg-type]
 
     sets: dict[str, Coefficients] = {}

@@ -8,6 +8,7 @@ from __future__ import annotations
 import json
 import logging
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -180,3 +181,62 @@ def test_env_reports_diverged_for_a_vehicle_that_blows_up() -> None:
         if k != 1:
             assert info["diverged"].tolist() == [True, True] and term.all()
     assert venv.task.sim.t > t0  # time runs on (it stood still at 0.01 s before)
+
+
+# ------------------------------------------------------------------ item 4: every path into the vehicle file validates
+VEHICLE_TEXT = (ROOT / "autolycus_mj" / "data" / "autolycus.toml").read_text(encoding="utf-8")
+MALFORMED = {  # case: (text to replace, replacement, what the message must name)
+    "hull radius in mm": ("hull_radius = { value = 0.0635", "hull_radius = { value = 63.5", "geometry.hull_radius"),
+    "rho = -1000": ("rho = { value = 1000.0", "rho = { value = -1000.0", "environment.rho"),
+    "rho in kg/L": ("rho = { value = 1000.0", "rho = { value = 1.0", "environment.rho"),
+    "g = 981": ("g = { value = 9.81", "g = { value = 981", "environment.g"),
+    "length in mm": ("length = { value = 1.487", "length = { value = 1487", "geometry.length"),
+    "hull_cd in percent": ("hull_cd = { value = 0.82", "hull_cd = { value = 82", "geometry.hull_cd"),
+    "strut_r1 in mm": ("strut_r1 = { value = 0.600", "strut_r1 = { value = 600", "geometry.strut_r1"),
+    "thruster position in mm": ("[-0.600, -0.200, -0.002]", "[-600, -200, -2]", "thrusters.port.position"),
+    "max_thrust 1e9 N": ("max_thrust = { value = 1.75", "max_thrust = { value = 1e9", "max_thrust"),
+    "ballast 1e9 N": ("ballast = { value = 0.0", "ballast = { value = 1e9", "mass.ballast"),
+    "Yvd = -1.8e7 kg": ("Yvd = { value = -29.0", "Yvd = { value = -1.8e7", "coefficients.final.Yvd"),
+    "strip Yvd positive": ("Yvd = { value = -18.1047", "Yvd = { value = 18.1047", "coefficients.strip.Yvd"),
+    "schema 2": ("schema = 1", "schema = 2", "schema"),
+    "components missing": ('"autolycus-components.csv"', '"nope.csv"', "mass.components"),
+    "environment not a table": ("[environment]\n", "environment = 3\n[environment2]\n", "top level"),
+}
+
+
+def _vehicle_file(tmp_path: Path, text: str | bytes) -> Path:
+    shutil.copy(ROOT / "autolycus_mj" / "data" / "autolycus-components.csv", tmp_path)
+    p = tmp_path / "vehicle.toml"
+    p.write_bytes(text.encode("utf-8") if isinstance(text, str) else text)
+    return p
+
+
+@pytest.mark.parametrize("case", list(MALFORMED))
+def test_malformed_vehicle_file_is_refused_by_every_reader(case: str, tmp_path: Path) -> None:
+    from autolycus_mj import mass_properties, strip_theory
+    from autolycus_mj.vehicle import VehicleFileError, load_vehicle
+
+    old, new, key = MALFORMED[case]
+    assert VEHICLE_TEXT.count(old) >= 1
+    path = _vehicle_file(tmp_path, VEHICLE_TEXT.replace(old, new, 1))
+    for reader in (load_vehicle, strip_theory.from_vehicle, mass_properties.mass_settings,
+                   mass_properties.vehicle_mass_properties):
+        with pytest.raises(VehicleFileError) as info:
+            reader(path)
+        assert str(path) in str(info.value) and key in str(info.value), (reader, str(info.value))
+
+
+def test_vehicle_cli_paths_refuse_and_non_utf8_names_the_file(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from autolycus_mj.cli import main
+
+    bad = _vehicle_file(tmp_path, VEHICLE_TEXT.replace("hull_radius = { value = 0.0635", "hull_radius = { value = 63.5"))
+    for argv in (["strip-theory", "--vehicle", str(bad)], ["model", "--vehicle", str(bad)]):
+        assert main(argv) == 1
+        assert f"{bad}: geometry.hull_radius = 63.5 m is outside" in capsys.readouterr().err
+    latin = _vehicle_file(tmp_path, ("# V\xe9hicule\n" + VEHICLE_TEXT).encode("latin-1"))
+    assert main(["strip-theory", "--vehicle", str(latin)]) == 1
+    assert f"{latin}: not UTF-8 text (byte 0xe9 at line 1)" in capsys.readouterr().err
+    good = _vehicle_file(tmp_path, VEHICLE_TEXT)
+    assert main(["strip-theory", "--vehicle", str(good)]) == 0
