@@ -108,6 +108,8 @@ def test_load_policy_refuses_a_malicious_zip(evil_zip: Path, marker: Path) -> No
         with pytest.raises(PolicyLoadError, match=r"refusing to open .*evil.zip.*cloudpickled.*"
                                                   r"autolycus-mj policy convert .*evil.zip --trust-pickle --out NEW"):
             load_policy(str(evil_zip), env_id)
+    with pytest.raises(PolicyLoadError, match=r"refusing to open .*evil.zip.*the old format: this JSON is its sidecar"):
+        load_policy(str(evil_zip.with_suffix(".json")), DEPTH)  # the old sidecar points to its zip
     assert not marker.exists()
 
 

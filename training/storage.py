@@ -351,6 +351,8 @@ def read_spec(spec_path: str | Path) -> dict[str, Any]:
         raise FileNotFoundError(f"policy spec not found: {p}")
     spec = _read_json(p, "policy spec")
     where = str(p)
+    if isinstance(spec, dict) and "format" not in spec and p.with_suffix(".zip").is_file():
+        raise legacy_refusal(p.with_suffix(".zip"), "an SB3 .zip model (the old format: this JSON is its sidecar)")
     if not isinstance(spec, dict) or spec.get("format") != FORMAT:
         got = spec.get("format") if isinstance(spec, dict) else type(spec).__name__
         raise PolicyLoadError(f"{where} is not a policy spec (format {got!r}, expected {FORMAT!r})")
