@@ -376,3 +376,25 @@ def test_custom_plan_and_hover(tmp_path, vehicle):
     assert abs(hover.state[-1, IX["z"]] - z_ref) < 0.1  # held against 0.1 N of extra buoyancy
     rec = read_recording(c.recordings[1])
     assert np.mean(rec["T_fore"][-100:]) > 0.02  # pushing down against the buoyancy, as commanded
+
+
+def test_rerun_into_the_same_folder_removes_only_stale_recordings(tmp_path):
+    keep = tmp_path / "notes.csv"
+    keep.write_text("a,b\n1,2\n")
+    campaign(tmp_path, seed=0, maneuvers=["zigzag", "descent"], channels="real")
+    c = campaign(tmp_path, seed=0, maneuvers=["descent"], channels="real")
+    assert sorted(p.name for p in tmp_path.glob("*.csv")) == ["descent.csv", "notes.csv"]
+    assert {p.name for p in c.removed} == {"zigzag.csv", "zigzag.json"}
+    assert not (tmp_path / "holdout" / "zigzag.csv").exists() and not (tmp_path / "truth" / "zigzag.csv").exists()
+    assert keep.read_text() == "a,b\n1,2\n"
+
+
+def test_command_line(tmp_path, capsys):
+    from autolycus_mj.truth.__main__ import main
+
+    assert main([str(tmp_path), "--maneuvers", "descent", "--channels", "z,theta", "--no-holdout", "--seed", "1",
+                 "--effects", "buoyancy_depth:dB_dz=0.2,z0=1.5"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    rec = read_recording(out["recordings"][0])
+    assert rec.measured == ["z", "theta"] and out["holdout"] == []
+    assert json.loads(Path(out["truth"]).read_text())["effects"]["buoyancy_depth"] == {"dB_dz": 0.2, "z0": 1.5}

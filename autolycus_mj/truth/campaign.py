@@ -3,7 +3,8 @@
 ``out_dir/NAME.csv`` + ``NAME.json`` (sidecar: ``ballast_N`` and a free-text ``note`` only), ``out_dir/holdout/``
 (a second realisation: other seeds of the same maneuvers), ``out_dir/truth/truth.json`` (effects, parameters,
 coefficient perturbation, true start states, noise, sensor settings) and ``out_dir/truth/NAME.csv`` (true
-states at 10 Hz). Nothing outside ``truth/`` says what the truth is.
+states at 10 Hz). Nothing outside ``truth/`` says what the truth is. Recordings (*.csv/*.json) an earlier campaign
+left in these folders are removed (listed in ``Campaign.removed``), so ``out_dir/*.csv`` is exactly this campaign.
 """
 
 from __future__ import annotations
@@ -48,6 +49,7 @@ class Campaign:
     truth_path: Path
     truth: dict[str, Any] = field(default_factory=dict)
     true_runs: dict[str, TrueRun] = field(default_factory=dict, repr=False)
+    removed: list[Path] = field(default_factory=list)  # stale recordings of an earlier campaign in out_dir
 
     @property
     def sidecars(self) -> list[Path]:
@@ -226,6 +228,7 @@ def campaign(
     paths: dict[str, list[Path]] = {"fit": [], "holdout": []}
     truth_recs: dict[str, list[dict[str, Any]]] = {"fit": [], "holdout": []}
     runs: dict[str, TrueRun] = {}
+    written: set[Path] = {(out / "truth" / "truth.json").resolve()}
     for label, sseq in sets:
         per_man = sseq.spawn(len(names))
         used: dict[str, int] = {}
@@ -241,13 +244,14 @@ def campaign(
             atomic_write(csv_path.with_suffix(".json"), json.dumps(side, indent=2) + "\n")
             tdir = out / "truth" / ("holdout" if label == "holdout" else "")
             atomic_write(tdir / f"{stem}.csv", _state_csv(run))
+            written |= {csv_path.resolve(), csv_path.with_suffix(".json").resolve(), (tdir / f"{stem}.csv").resolve()}
             paths[label].append(csv_path)
             runs[f"{label}/{stem}"] = run
             truth_recs[label].append({
                 "name": stem, "maneuver": plan.name, "csv": str(csv_path.relative_to(out)),
                 "initial_state": {"eta": list(plan.eta0), "nu": list(plan.nu0)}, "ballast_N": plan.ballast,
-                "depth_hold": plan.depth_hold, "switch_times": list(run.schedule.times)[:200],
-                "commands": [list(c) for c in run.schedule.commands][:200],
+                "depth_hold": plan.depth_hold, "switch_times": list(run.schedule.times),
+                "commands": [list(c) for c in run.schedule.commands],
                 "true_states": str((tdir / f"{stem}.csv").relative_to(out)),
             })
     truth = {
@@ -268,4 +272,36 @@ def campaign(
         "recordings": truth_recs["fit"], "holdout": truth_recs["holdout"],
     }
     tpath = atomic_write(out / "truth" / "truth.json", json.dumps(truth, indent=2) + "\n")
-    return Campaign(out, paths["fit"], paths["holdout"], tpath, truth, runs)
+    removed = _remove_stale(out, written)
+    return Campaign(out, paths["fit"], paths["holdout"], tpath, truth, runs, removed)
+
+
+def _remove_stale(out: Path, written: set[Path]) -> list[Path]:
+    """Remove recordings left in the campaign's folders by an earlier campaign (a diagnosis reading
+    ``out_dir/*.csv`` must see exactly this campaign): only files this module writes (a CSV whose header is a
+    recording's or a true-state table's, a sidecar holding only ballast_N/note, a truth.json of this generator).
+    Anything else is left alone."""
+    removed = []
+    for folder in (out, out / "holdout", out / "truth", out / "truth" / "holdout"):
+        if not folder.is_dir():
+            continue
+        for p in sorted(folder.iterdir()):
+            if p.is_file() and p.suffix in (".csv", ".json") and p.resolve() not in written and _ours(p):
+                p.unlink()
+                removed.append(p)
+    return removed
+
+
+def _ours(p: Path) -> bool:
+    try:
+        if p.suffix == ".csv":
+            with p.open(encoding="utf-8") as f:
+                head = f.readline().strip().split(",")
+            return head[:1] == ["t"] and head[-4:] == ["T_port", "T_stbd", "T_fore", "T_aft"]
+        d = json.loads(p.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+        return False
+    if not isinstance(d, dict):
+        return False
+    return (set(d) <= {"ballast_N", "note"} and "ballast_N" in d) or str(d.get("generator", "")).startswith(
+        "autolycus_mj.truth")
