@@ -398,3 +398,22 @@ def test_command_line(tmp_path, capsys):
     rec = read_recording(out["recordings"][0])
     assert rec.measured == ["z", "theta"] and out["holdout"] == []
     assert json.loads(Path(out["truth"]).read_text())["effects"]["buoyancy_depth"] == {"dB_dz": 0.2, "z0": 1.5}
+
+
+def test_kinetic_energy_conserved_without_damping_and_gravity(vehicle):
+    """Coriolis, centripetal and Munk terms do no work: with damping and restoring off, 1/2 nu' M nu stays."""
+    from dataclasses import replace
+
+    from autolycus_mj.truth import COEFFICIENT_NAMES, Dynamics
+
+    coeffs = {k: (0.0 if k[1:] in ("uu", "vv", "ww", "pp", "qq", "rr") else v)
+              for k, v in vehicle.coefficients.items()}
+    assert sum(1 for k in COEFFICIENT_NAMES if coeffs[k] == 0.0) == 8  # Xuu Yvv Zww Kpp Mqq Mww Nrr Nvv
+    free = replace(vehicle, coefficients=coeffs, g=0.0)
+    nu0 = [0.2, -0.05, 0.08, 0.3, -0.1, 0.15]
+    run = simulate(free, Schedule([0.0], [(0, 0, 0, 0)], 20.0), np.linspace(0, 20, 41),
+                   eta0=[0, 0, 5.0, 0.1, -0.1, 0.5], nu0=nu0)
+    m = Dynamics(free).m_total
+    energy = np.einsum("ki,ij,kj->k", run.state[:, 6:], m, run.state[:, 6:]) / 2
+    assert np.ptp(run.state[:, 6:], axis=0).max() > 0.05  # the motion is not trivial
+    np.testing.assert_allclose(energy, energy[0], rtol=1e-6)
