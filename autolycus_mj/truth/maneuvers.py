@@ -1,6 +1,6 @@
 """Command schedules of the truth campaigns, randomised per seed (amplitudes, switch times, start state).
 
-Every maneuver starts near 2 m depth (``z0 ~ U(1.7, 2.3)`` m unless stated), with a random heading and small
+Every maneuver starts near 2 m depth (``z0 ~ U(1.7, 2.3)`` m; descents 1-1.5 m, the turn 2.3-2.8 m), with a random heading and small
 random initial speeds and attitude (the logger starts while the vehicle still drifts). Switch times are on a
 0.1 s grid, commands on a 1 mN grid. Thrust is clipped to the vehicle's 1.75 N.
 """
@@ -70,7 +70,7 @@ def descent(rng: np.random.Generator) -> Plan:
 
 
 def turn(rng: np.random.Generator) -> Plan:
-    eta0, nu0 = _start(rng)
+    eta0, nu0 = _start(rng, (2.3, 2.8))  # 80 s without vertical thrust: room for a light vehicle to rise
     s = _steps(rng, [(0, (0, 0, 0, 0)), (2, (0, 1.6, 0, 0)), (22, (1.6, 0, 0, 0)), (42, (-1.5, 1.6, 0, 0)),
                      (57, (1.6, -1.5, 0, 0)), (72, (0, 0, 0, 0))], 80.0)
     return Plan("turn", "wide turns (one thruster) both ways, narrow turns (one thruster astern) both ways", s,
