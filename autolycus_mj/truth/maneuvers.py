@@ -1,8 +1,8 @@
 """Command schedules of the truth campaigns, randomised per seed (amplitudes, switch times, start state).
 
-Every maneuver starts near 2 m depth (``z0 ~ U(1.7, 2.3)`` m; descents 1-1.5 m, the turn 2.3-2.8 m), with a random heading and small
-random initial speeds and attitude (the logger starts while the vehicle still drifts). Switch times are on a
-0.1 s grid, commands on a 1 mN grid. Thrust is clipped to the vehicle's 1.75 N.
+Every maneuver starts near 2 m depth (``z0 ~ U(1.7, 2.3)`` m; descents 1-1.5 m, the turn 2.3-2.8 m), with a
+random heading and small random initial speeds and attitude (the logger starts while the vehicle still drifts).
+Switch times are on a 0.1 s grid, commands on a 1 mN grid. Thrust is clipped to the vehicle's 1.75 N.
 """
 
 from __future__ import annotations

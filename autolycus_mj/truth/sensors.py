@@ -20,7 +20,7 @@ columns hold the COMMANDED thrust at each row's time (what the logger knows), ne
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -132,7 +132,7 @@ def log_table(
     true_at: dict[str, np.ndarray],  # group -> (n_samples, 12) true state at plan.instants[group]
     channels: Sequence[str],
     command_times: Sequence[float],
-    command_at: callable,  # type: ignore[valid-type]
+    command_at: Callable[[float], Sequence[float]],
     noise: Mapping[str, float],
     rng: np.random.Generator,
     *,
@@ -159,5 +159,5 @@ def log_table(
         col[idx] = val
         cols[c] = col
     # the command is logged as it stands at the row's logged time (a switch row carries the new command)
-    thrust = np.asarray([command_at(tt) for tt in t], dtype=float).reshape(len(t), 4)
+    thrust = np.array([list(command_at(float(tt))) for tt in t], dtype=np.float64).reshape(len(t), 4)
     return t, cols, thrust
