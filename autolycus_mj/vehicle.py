@@ -171,7 +171,16 @@ class Thruster:
     name: str
     position: tuple[float, float, float]
     direction: tuple[float, float, float]
-    max_thrust: float  # N
+    max_thrust: float  # N: the rated, symmetric limit the simulator accepts (sec. 4.7 assumption, the -v0 tasks)
+    forward_thrust: float | None = None  # N at full positive command as measured; None: max_thrust
+    reverse_thrust: float | None = None  # N (magnitude) at full negative command as measured; None: max_thrust
+
+    @property
+    def thrust_limits(self) -> tuple[float, float]:
+        """(forward, reverse) magnitudes in N at full command; ``max_thrust`` both ways where not measured."""
+        f = self.max_thrust if self.forward_thrust is None else self.forward_thrust
+        r = self.max_thrust if self.reverse_thrust is None else self.reverse_thrust
+        return f, r
 
 
 @dataclass(frozen=True)
@@ -208,6 +217,19 @@ class Vehicle:
     @property
     def max_thrust(self) -> np.ndarray:
         return np.array([t.max_thrust for t in self.thrusters])
+
+    def thrust_limits(self, actuation: str = "measured") -> tuple[np.ndarray, np.ndarray]:
+        """(forward, reverse) thrust magnitudes per thruster (N) at full command.
+
+        ``"measured"``: the per-thruster limits of the vehicle file (``forward_thrust``/``reverse_thrust``; thesis
+        chapter 5 for Autolycus), ``"symmetric"``: ``max_thrust`` both ways (sec. 4.7's assumption).
+        """
+        if actuation == "symmetric":
+            return self.max_thrust, self.max_thrust.copy()
+        if actuation != "measured":
+            raise ValueError(f"actuation must be 'measured' or 'symmetric', got {actuation!r}")
+        lim = np.array([t.thrust_limits for t in self.thrusters])
+        return lim[:, 0].copy(), lim[:, 1].copy()
 
     def thrust_matrix(self) -> np.ndarray:
         """B (6 x n_thrusters): body wrench about the origin per newton of each thruster (eq. 3.26)."""
@@ -406,7 +428,9 @@ def load_vehicle(path: str | Path | None = None) -> Vehicle:
     thrusters = []
     for name in THRUSTER_NAMES:
         t = thr[name]
-        _check_keys(path, f"thrusters.{name}", t, {"position", "direction", "max_thrust"}, set())
+        _check_keys(
+            path, f"thrusters.{name}", t, {"position", "direction", "max_thrust"}, {"forward_thrust", "reverse_thrust"}
+        )
         pos = _quantity(path, f"thrusters.{name}.position", t["position"], "m", shape=3)
         if max(abs(x) for x in pos) > 0.75 * length:
             raise VehicleFileError(
@@ -422,7 +446,18 @@ def load_vehicle(path: str | Path | None = None) -> Vehicle:
         if tmax <= 0:
             raise VehicleFileError(f"{path}: thrusters.{name}.max_thrust = {tmax} must be positive")
         _in_range(path, f"thrusters.{name}.max_thrust", tmax, *MAX_THRUST_RANGE, "N")
-        thrusters.append(Thruster(name, pos, tuple(float(x) for x in d), tmax))  # type: ignore[arg-type]
+        measured: dict[str, float] = {}
+        for key in ("forward_thrust", "reverse_thrust"):
+            if key in t:
+                v = _quantity(path, f"thrusters.{name}.{key}", t[key], "N")
+                if not 0 < v <= tmax:
+                    raise VehicleFileError(
+                        f"{path}: thrusters.{name}.{key} = {v} N must be positive (a magnitude) and at most "
+                        f"max_thrust = {tmax} N (the limit commands are checked against)"
+                    )
+                measured[key] = v
+                sources[f"thrusters.{name}.{key}"] = str(t[key]["source"])
+        thrusters.append(Thruster(name, pos, tuple(float(x) for x in d), tmax, **measured))  # type: ignore[arg-type]
 
     sets: dict[str, Coefficients] = {}
     if not isinstance(doc["coefficients"], Mapping) or not doc["coefficients"]:
