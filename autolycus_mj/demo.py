@@ -53,6 +53,7 @@ def controller_stage(out: Path, *, episodes: int, env_id: str = "Autolycus-Depth
     env_kwargs = {"randomize": True}
     summaries: dict[str, dict[str, object]] = {}
     for name, policy in policies.items():
+        print(f"  evaluating {name} on {episodes} held-out randomised episodes ...", flush=True)
         eps = evaluate_policy(env_id, policy, episodes=episodes, seed=seed, env_kwargs=env_kwargs, record=1)
         summaries[name] = summarize(eps)
         if name in ("ppo", "pid"):
@@ -75,7 +76,7 @@ def run_demo(out: Path, *, quick: bool = False) -> int:
     def maneuvers() -> None:
         from .maneuvers import print_validation, run_all
 
-        rows = run_all(out / "maneuvers")
+        rows = run_all(out / "maneuvers", verbose=True)
         print_validation(rows)
         print(f"recordings and plots: {out / 'maneuvers'}")
 

@@ -105,8 +105,8 @@ class Maneuver:
 
 _AMPLITUDE_NOTE = (
     "autodynsc.m solves the coupled accelerations in one sequential pass (qdot = 0 in the surge and heave "
-    "equations); as printed those equations give +-1.78 deg (extremes -2.07/+1.49), iterated to their coupled "
-    "solution +-1.49 deg / 27.0 s, which this exact-added-mass model reproduces (extremes -1.77/+1.28)"
+    "equations); as printed those equations give ±1.78 deg (extremes -2.07/+1.49), iterated to their coupled "
+    "solution ±1.49 deg / 27.0 s, which this exact-added-mass model reproduces (extremes -1.77/+1.28)"
 )
 
 MANEUVERS: dict[str, Maneuver] = {
@@ -136,8 +136,8 @@ MANEUVERS: dict[str, Maneuver] = {
                     thesis_text="~27",
                 ),
                 Expectation(
-                    "pitch_amplitude", "pitch oscillation amplitude (half p-p)", "deg", 2.0, 0.20, "+-2",
-                    (2.0, 2.0), thesis_text="+-2", scale=_DEG, note=_AMPLITUDE_NOTE,
+                    "pitch_amplitude", "pitch oscillation amplitude (half p-p)", "deg", 2.0, 0.20, "±2",
+                    (2.0, 2.0), thesis_text="±2", scale=_DEG, note=_AMPLITUDE_NOTE,
                 ),
             ),
         ),
@@ -154,7 +154,7 @@ MANEUVERS: dict[str, Maneuver] = {
             expectations=(
                 Expectation("descent_rate", "descent rate dz/dt", "m/s", 0.028, 0.03, "0.027", (0.027, 0.027)),
                 Expectation(
-                    "pitch", "pitch", "deg", -0.6, None, "+-2 (oscillating)", None, thesis_text="~-0.6", scale=_DEG
+                    "pitch", "pitch", "deg", -0.6, None, "±2 (oscillating)", None, thesis_text="~-0.6", scale=_DEG
                 ),
             ),
         ),
@@ -575,14 +575,23 @@ def save_outputs(rec: Recording, out_dir: Path, *, plots: bool = True, maneuver:
     return paths
 
 
-def run_all(out_dir: str | Path, coefficients: Any = "final", *, plots: bool = True) -> list[ValidationRow]:
-    """Simulate all six maneuvers, write recordings/plots and validation.{txt,json} into out_dir; return rows."""
+def run_all(out_dir: str | Path, coefficients: Any = "final", *, plots: bool = True,
+            verbose: bool = False) -> list[ValidationRow]:
+    """Simulate all six maneuvers, write recordings/plots and validation.{txt,json} into out_dir; return rows.
+
+    ``verbose`` prints a line per maneuver (progress)."""
+    import time
+
     out = Path(out_dir)
     recs = {}
-    for name in MANEUVERS:
+    for k, name in enumerate(MANEUVERS, 1):
+        t0 = time.perf_counter()
         rec = simulate_maneuver(name, coefficients=coefficients)
         save_outputs(rec, out, plots=plots, maneuver=name)
         recs[name] = rec
+        if verbose:
+            print(f"  [{k}/{len(MANEUVERS)}] {name}: {rec.t[-1]:.0f} s simulated, recording and plots written "
+                  f"({time.perf_counter() - t0:.1f} s)", flush=True)
     rows = validate(coefficients, recordings=recs)
     cname, _ = _coefficient_meta(coefficients)
     atomic_write_text(out / "validation.txt", format_validation(rows, title=f"coefficients: {cname}") + "\n")

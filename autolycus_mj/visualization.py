@@ -262,7 +262,7 @@ def _write(
         sinks: list[Any] = []
         uri = None
         if spawn:
-            live.spawn(connect=False)
+            rr.spawn(connect=False, executable_path=viewer_executable())
             sinks.append(rr.GrpcSink())
         if port is not None:
             sinks.append(rr.GrpcServerSink(port=port))
@@ -283,6 +283,49 @@ def _write(
         else:
             live.disconnect()
     return out
+
+
+def viewer_executable() -> str | None:
+    """The Rerun viewer beside this interpreter (``.venv/bin/rerun``), so ``--spawn`` works without an activated
+    venv; None (search PATH) when there is none there."""
+    exe = Path(sys.executable).parent / ("rerun.exe" if sys.platform == "win32" else "rerun")
+    return str(exe) if exe.is_file() else None
+
+
+def _continuous_heading(psi: np.ndarray) -> np.ndarray:
+    """Heading without 360-degree jumps (unwrapped over its finite samples) for plots."""
+    out = np.array(psi, dtype=float)
+    ok = np.isfinite(out)
+    if ok.sum() > 1:
+        out[ok] = np.unwrap(out[ok])
+    return out
+
+
+def _same_branch(psi: np.ndarray, ref: np.ndarray) -> np.ndarray:
+    """``psi`` unwrapped and shifted by whole turns to lie on ``ref``'s branch (at their first common sample)."""
+    out = _continuous_heading(psi)
+    ok = np.isfinite(out) & np.isfinite(ref)
+    if ok.any():
+        i = int(np.argmax(ok))
+        out = out + 2 * np.pi * np.round((ref[i] - out[i]) / (2 * np.pi))
+    return out
+
+
+def _framing(rec: Recording | None) -> dict[str, Any]:
+    """Eye position for the 3-D view: the whole path in sight (from the south-west, above the surface)."""
+    if rec is None:
+        return {}
+    pos = np.column_stack([rec.channels.get(k, np.zeros(len(rec))) for k in ("x", "y", "z")])
+    pos = pos[np.all(np.isfinite(pos), axis=1)]
+    if not len(pos):
+        return {}
+    lo, hi = pos.min(axis=0), pos.max(axis=0)
+    centre = 0.5 * (lo + hi)
+    radius = max(float(np.linalg.norm(hi - lo)) / 2, 1.0)
+    d = 1.7 * radius + 1.5
+    # SNAME earth frame: x north, y east, z down; look from south-west and above (z negative is up)
+    eye = centre + d * np.array([-0.6, -0.55, -0.58])
+    return {"position": eye.tolist(), "look_target": centre.tolist(), "eye_up": [0.0, 0.0, -1.0]}
 
 
 # ---------------------------------------------------------------------------------------------- geometry
@@ -502,12 +545,16 @@ def send_recording(
                             np.full(n, 4)))
 
     # time series
+    heading = _continuous_heading(rec.channels["psi"]) if "psi" in rec.channels else None
     for c in CHANNELS:
         if c in SERIES and c in rec.channels:
             path, factor, unit = SERIES[c]
-            _send_scalars(stream, path, t, rec.channels[c] * factor, f"{c} ({unit})", _SERIES_COLORS.get(c))
+            v = heading if c == "psi" else rec.channels[c]  # heading plotted without 360-degree jumps
+            _send_scalars(stream, path, t, v * factor, f"{c} ({unit})", _SERIES_COLORS.get(c))
     for k, v in tgt.items():
         path, factor, unit = SERIES[k]
+        if k == "heading_cmd" and heading is not None:
+            v = _same_branch(v, heading)
         _send_scalars(stream, path, t, v * factor, f"{k} ({unit})", _SERIES_COLORS.get(k), 1.0)
     for i, c in enumerate(THRUST_COLUMNS):
         path, _, unit = SERIES[c]
@@ -545,16 +592,23 @@ def _panels(rec: Recording | None, targets: Mapping[str, Any] | None = None) -> 
 
 
 def default_blueprint(rec: Recording | None = None, *, targets: Mapping[str, Any] | None = None) -> rrb.Blueprint:
-    """A 3-D view (following the vehicle) and an info panel beside a column of time-series panels.
+    """A 3-D view (framed on the whole path) and an info panel beside a column of time-series panels.
 
     Panels: velocities, depth, attitude, angular rates, thrust, rewards; with ``rec`` given, only those that
     will hold data, plus "Other columns" when it has extra columns other than targets and rewards.
     """
     import rerun.blueprint as rrb
 
-    series = [rrb.TimeSeriesView(origin=PATHS[key], name=title) for key, title in _panels(rec, targets)]
+    axis: dict[str, Any] = {}
+    if rec is not None and len(rec) > 1 and np.all(np.isfinite(rec.t[[0, -1]])):
+        # the whole recording in view, not a window following the time cursor
+        axis["axis_x"] = rrb.TimeAxis(view_range=rrb.TimeRange(
+            start=rrb.TimeRangeBoundary.absolute(seconds=float(rec.t[0])),
+            end=rrb.TimeRangeBoundary.absolute(seconds=float(rec.t[-1]))))
+    series = [rrb.TimeSeriesView(origin=PATHS[key], name=title, **axis) for key, title in _panels(rec, targets)]
+    # opens framed on the whole path (the eye from the south-west, above); double-click the vehicle to follow it
     view3d = rrb.Spatial3DView(origin=PATHS["world"], name="Vehicle (SNAME earth frame, z down)",
-                               eye_controls=rrb.EyeControls3D(tracking_entity=PATHS["vehicle"]))
+                               eye_controls=rrb.EyeControls3D(**_framing(rec)) if _framing(rec) else None)
     return rrb.Blueprint(
         rrb.Horizontal(rrb.Vertical(view3d, rrb.TextDocumentView(origin=PATHS["info"], name="Info"),
                                     row_shares=[5, 1]),
@@ -632,12 +686,20 @@ def send_overlay(
     chans = _overlay_channels(measured, channels)
     for c in chans:
         factor, unit = _OVERLAY_UNITS[c]
+        ref = None
         if c in measured.channels:
-            _send_scalars(stream, overlay_path(c, "measured"), measured.t, measured.channels[c] * factor,
+            v = measured.channels[c]
+            if c == "psi":  # headings without 360-degree jumps, the simulated ones on the measured branch
+                v = ref = _continuous_heading(v)
+            _send_scalars(stream, overlay_path(c, "measured"), measured.t, v * factor,
                           f"{c} measured ({unit})", (235, 235, 235), 2.0)
         for i, (label, sim) in enumerate(sims):
             if c in sim.channels:
-                _send_scalars(stream, overlay_path(c, label), sim.t, sim.channels[c] * factor,
+                v = sim.channels[c]
+                if c == "psi":
+                    v = _same_branch(v, np.interp(sim.t, measured.t, ref)) if ref is not None else \
+                        _continuous_heading(v)
+                _send_scalars(stream, overlay_path(c, label), sim.t, v * factor,
                               f"{c} {label} ({unit})", _OVERLAY_PALETTE[i % len(_OVERLAY_PALETTE)])
     stream.log(OVERLAY_ROOT, rr.TextDocument(
         f"Measured ({measured.name}) vs {', '.join(f'{lab} ({r.name})' for lab, r in sims)}; "
@@ -680,7 +742,7 @@ def log_overlay(
 def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
         "view",
-        help="turn a recording (CSV/Parquet) into a Rerun .rrd file, or show it in a viewer",
+        help="turn a recording (CSV/Parquet/ROS 2 bag) into a Rerun .rrd file, or show it in a viewer",
         description=(
             "Log any recording (simulated or real, any channel subset) to Rerun: the vehicle in 3-D, its path, "
             "thrust arrows and time series. Without --out, --spawn or --serve it writes ./STEM.rrd (the input's "
@@ -688,9 +750,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
             "given."
         ),
     )
-    p.add_argument("recording", type=Path, help="recording file (.csv or .parquet, with optional .json sidecar)")
+    p.add_argument("recording", type=Path, help="recording: .csv or .parquet (with optional .json sidecar), or a "
+                   "ROS 2 bag (.mcap, .db3, bag directory)")
     p.add_argument("--out", type=Path, default=None, help="output .rrd (default ./STEM.rrd)")
-    p.add_argument("--spawn", action="store_true", help="spawn a Rerun viewer and stream to it")
+    p.add_argument("--spawn", action="store_true",
+                   help="spawn a Rerun viewer (the one beside this Python, else rerun on PATH) and stream to it")
     p.add_argument("--serve", action="store_true", help="serve over gRPC and wait until Ctrl-C")
     p.add_argument("--port", type=int, default=9876, help="gRPC port for --serve (default 9876)")
     p.add_argument("--depth-cmd", type=float, default=None, help="commanded depth to draw (m)")

@@ -34,3 +34,14 @@ def register_envs() -> None:
 
 
 register_envs()
+
+_EXPORTS = {"DepthEnv": "depth", "HeadingEnv": "heading"}
+
+
+def __getattr__(name: str) -> object:
+    """``from autolycus_mj.envs import DepthEnv, HeadingEnv`` (imported on first use)."""
+    if name in _EXPORTS:
+        import importlib
+
+        return getattr(importlib.import_module(f"{__name__}.{_EXPORTS[name]}"), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -94,12 +94,17 @@ def _plots(out_dir: Path, env_id: str, results: dict[str, list[dict[str, Any]]],
 
     out_dir.mkdir(parents=True, exist_ok=True)
     paths = []
+    from matplotlib.ticker import MaxNLocator
+
     fig, ax = plt.subplots(figsize=(7, 4))
-    for name, eps in results.items():
-        v = np.array([e["rms_error"] for e in eps])
-        ax.hist(v, bins=20, alpha=0.5, label=name)
+    values = {name: np.array([e["rms_error"] for e in eps], dtype=float) for name, eps in results.items()}
+    finite = np.concatenate([v[np.isfinite(v)] for v in values.values()])
+    edges = np.histogram_bin_edges(finite, bins=20) if finite.size else 20  # the same bins for every policy
+    for name, v in values.items():
+        ax.hist(v[np.isfinite(v)], bins=edges, alpha=0.5, label=name)
     ax.set_xlabel(f"RMS tracking error per episode ({unit})")
     ax.set_ylabel("episodes")
+    ax.yaxis.set_major_locator(MaxNLocator(integer=True))  # whole episodes
     ax.set_title(f"{env_id}: error distribution ({len(next(iter(results.values())))} episodes)")
     ax.legend()
     fig.tight_layout()
@@ -156,11 +161,12 @@ def run_evaluate(args: argparse.Namespace) -> int:
     from .metrics import evaluate_policy, summarize
 
     env_id = check_env_id(args.env)
-    names = list(args.policy)
+    names = list(args.policies)
     if any(n not in POLICIES for n in names):
         _load_plugins()
+    paths = {n for n in names if n not in POLICIES and Path(n).exists()}  # run folders / exported policies
     for n in names:
-        if n not in POLICIES:
+        if n not in POLICIES and n not in paths:
             get_policy(n, env_id)  # raises with the list of known names
     env_kwargs = _parse_kv(args.env_kwarg or [])
     env_kwargs["randomize"] = bool(args.randomize)
@@ -174,7 +180,12 @@ def run_evaluate(args: argparse.Namespace) -> int:
     summaries: dict[str, dict[str, Any]] = {}
     for n in names:
         kw = {"seed": args.seed} if n == "random" else {}
-        policy = get_policy(n, env_id, **kw)
+        if n in paths:
+            from autolycus_mj.training.policies import load_policy  # the same run paths as `compare`
+
+            policy = load_policy(n, env_id)
+        else:
+            policy = get_policy(n, env_id, **kw)
         eps = evaluate_policy(env_id, policy, episodes=args.episodes, seed=args.seed, env_kwargs=env_kwargs, record=1)
         results[n] = eps
         summaries[n] = summarize(eps)
@@ -226,16 +237,20 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="evaluate policies (pid, thesis, thesis-bangbang, random, zero, ...) on a task; print metrics",
         description="Run each policy for --episodes episodes (seeds SEED, SEED+1, ...; held out from training, "
         "which uses seeds below 1,000,000) in the batched env and print mean ± std of the tracking metrics "
-        "(RMS error, settling time within 0.1 m / 2 deg, overshoot, RMS pitch, thrust effort, return).",
+        "(RMS error, settling time within 0.1 m / 2 deg, overshoot, RMS pitch, thrust effort, return). "
+        "Vehicles are randomised by default, as in `compare` (--no-randomize: the nominal vehicle).",
     )
-    p.add_argument("--policy", nargs="+", default=["pid"], metavar="NAME",
-                   help="policy name(s) from the registry (default pid); several give one row each")
+    p.add_argument("--policies", "--policy", dest="policies", nargs="+", default=["pid"], metavar="NAME",
+                   help="policy names (pid, thesis, thesis-bangbang, random, zero, ppo) or run paths (a training "
+                   "run folder or an exported NAME.json), as in `compare`; several give one row each (default pid; "
+                   "--policy is the same option)")
     p.add_argument("--env", default="Autolycus-Depth-v0", help="task id (default Autolycus-Depth-v0)")
     p.add_argument("--episodes", type=int, default=100, help="episodes per policy (default 100)")
     p.add_argument("--seed", type=int, default=DEFAULT_EVAL_SEED,
                    help=f"seed of the first episode (default {DEFAULT_EVAL_SEED})")
-    p.add_argument("--randomize", action=argparse.BooleanOptionalAction, default=False,
-                   help="domain randomisation (coefficients, ballast, thruster gains, sensor noise)")
+    p.add_argument("--randomize", action=argparse.BooleanOptionalAction, default=True,
+                   help="randomised vehicles (coefficients, ballast, thruster gains, sensor noise), the default as "
+                   "in `compare`; --no-randomize for the nominal vehicle")
     p.add_argument("--obs-noise", type=float, help="sensor-noise scale (x the documented std)")
     p.add_argument("--coefficients", help="coefficient set: final (default) or strip")
     p.add_argument("--env-kwarg", action="append", metavar="KEY=VALUE",

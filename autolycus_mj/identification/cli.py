@@ -88,7 +88,8 @@ def cmd_synth(args: argparse.Namespace) -> int:
 def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser("fit", help="fit coefficients (and effect parameters) to recordings",
                               description="Simulation-error fit with multiple shooting; CIs from the Jacobian.")
-    p.add_argument("recordings", nargs="+", help="recording files (CSV/Parquet + NAME.json sidecar)")
+    p.add_argument("recordings", nargs="+",
+                   help="recording files: CSV/Parquet (+ NAME.json sidecar) or ROS 2 bags (.mcap, .db3, bag dir)")
     p.add_argument("--coefficients", default="final", help="starting coefficient set (default: final)")
     p.add_argument("--params", help="comma-separated names: coefficients (Xuu) or effect parameters "
                    "(thruster_lag.tau); default: the coefficients the data excite")
@@ -97,38 +98,47 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--dt", type=float, default=None, help="physics step (default 0.01 s)")
     p.add_argument("--free-initial", dest="free_initial", action="store_true", default=None,
                    help="estimate unmeasured initial velocities even where the sidecar gives them")
-    p.add_argument("--no-free-initial", dest="free_initial", action="store_false")
-    p.add_argument("--max-iter", type=int, default=25)
+    p.add_argument("--no-free-initial", dest="free_initial", action="store_false",
+                   help="never estimate initial velocities: take them from the sidecar or the first samples")
+    p.add_argument("--max-iter", type=int, default=25,
+                   help="Levenberg-Marquardt iterations at most (default 25)")
     p.set_defaults(func=cmd_fit)
 
     p = subparsers.add_parser("diagnose", help="find the physics the model lacks, add it, refit, score held out",
                               description="Baseline fit, mismatch location, candidate effects (F-test/BIC), "
                               "greedy selection, undecided and unexplained residuals; writes diagnosis.json, "
                               "report.md with PNGs and overlay.rrd.")
-    p.add_argument("recordings", nargs="+")
+    p.add_argument("recordings", nargs="+",
+                   help="recordings to fit: CSV/Parquet (+ NAME.json sidecar) or ROS 2 bags (.mcap, .db3, bag dir)")
     p.add_argument("--holdout", nargs="+", default=None,
                    help="held-out recordings (default: the last 30 %% of each recording)")
-    p.add_argument("--out", required=True)
-    p.add_argument("--coefficients", default="final")
+    p.add_argument("--out", required=True, metavar="DIR",
+                   help="output folder: diagnosis.json, report.md, report.html, PNGs, overlay.rrd")
+    p.add_argument("--coefficients", default="final",
+                   help="coefficient set the baseline fit starts from: final or strip (default: final)")
     p.add_argument("--candidates", help="comma-separated effect names (default: all nine)")
-    p.add_argument("--max-effects", type=int, default=3)
-    p.add_argument("--segment", type=float, default=20.0)
-    p.add_argument("--dt", type=float, default=None)
+    p.add_argument("--max-effects", type=int, default=3,
+                   help="effects named at most, added greedily by evidence (default 3)")
+    p.add_argument("--segment", type=float, default=20.0,
+                   help="multiple-shooting segment length in s (default 20; 0: one free run per recording)")
+    p.add_argument("--dt", type=float, default=None, help="physics step in s (default 0.01)")
     p.add_argument("--no-report", action="store_true", help="diagnosis.json only")
-    p.add_argument("--quiet", action="store_true")
+    p.add_argument("--quiet", action="store_true", help="no progress lines (printed while the diagnosis runs)")
     p.set_defaults(func=cmd_diagnose)
 
     p = subparsers.add_parser("synth", help="synthesise a campaign with effects concealed (truth kept apart)")
-    p.add_argument("--out", required=True)
+    p.add_argument("--out", required=True, metavar="DIR",
+                   help="output folder for the recordings (CSV + sidecar), DIR/holdout and DIR/truth")
     p.add_argument("--effects", help="JSON (text or file) or 'name:param=value,...;name:...'")
     p.add_argument("--unknown", help="a force outside the effect library, e.g. bent_fin_pitch:k=1.0 or "
                    "speed_heave_lift:k=4")
     p.add_argument("--maneuvers", default="surge,descent,turn,depth_steps",
                    help="comma-separated: surge, descent, turn, zigzag, depth_steps, dive_steps, hover")
-    p.add_argument("--channels", default="u,z,theta,psi")
+    p.add_argument("--channels", default="u,z,theta,psi",
+                   help="comma-separated measured channels (default u,z,theta,psi: speed log, depth, attitude)")
     p.add_argument("--rate", type=float, default=10.0, help="sample rate Hz (default 10)")
     p.add_argument("--noise", help="one scale factor of the realistic noise, or one std per channel (SI)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int, default=0, help="random seed of the noise and realisations (default 0)")
     p.add_argument("--no-holdout", action="store_true", help="no held-out realisations (DIR/holdout)")
     p.add_argument("--depth-hold", action="store_true",
                    help="closed loop: maneuvers without vertical thrust hold their depth with a controller")

@@ -55,11 +55,15 @@ def demo_diagnosis(out_dir: Path, quick: bool = False) -> dict:
     out = Path(out_dir)
     t0 = time.perf_counter()
     maneuvers = ("descent", "depth_steps") if quick else ("surge", "descent", "turn", "depth_steps")
+    print(f"  synthesising a campaign ({', '.join(maneuvers)} + held-out) with {DEMO_EFFECT} concealed", flush=True)
     camp = synthesize_campaign(DEMO_EFFECT, seed=1, maneuvers=maneuvers)
     paths = camp.write(out / "campaign", truth_dir=out / "truth")
+    print(f"  diagnosing it (progress below; report in {out / 'synthetic'})", flush=True)
     d_syn = diagnose(paths["recordings"], holdout=paths["holdout"], out_dir=out / "synthetic",
-                     max_effects=1 if quick else 3)
-    d_th = diagnose([load_thesis_descent()], out_dir=out / "thesis_descent", max_effects=1 if quick else 3)
+                     max_effects=1 if quick else 3, verbose=True)
+    print(f"  diagnosing the thesis's 53.4 g descent reconstruction (report in {out / 'thesis_descent'})", flush=True)
+    d_th = diagnose([load_thesis_descent()], out_dir=out / "thesis_descent", max_effects=1 if quick else 3,
+                    verbose=True)
     summary = {
         "synthetic": {**_summary(d_syn), "concealed (truth, not read by diagnose)": DEMO_EFFECT,
                       "report": str(out / "synthetic" / "report.md")},

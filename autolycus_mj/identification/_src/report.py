@@ -11,6 +11,7 @@ import numpy as np
 from ...atomic import atomic_output
 from ...recording import Recording, atomic_write_text
 from .common import STATE_INDEX, UNIT, display_scale, wrap
+from .html_report import write_html_report
 
 if TYPE_CHECKING:
     from .diagnose import Diagnosis
@@ -34,7 +35,9 @@ def _plot_runs(ev: Any, idx: list[int], before: dict, after: dict, path: Path, t
     import matplotlib.pyplot as plt
 
     chans = sorted({c for i in idx for c in ev.recs[i].channels}, key=lambda c: list(STATE_INDEX).index(c))
-    fig, axes = plt.subplots(len(idx), len(chans), figsize=(3.6 * len(chans), 2.3 * len(idx)), squeeze=False)
+    head = 0.75  # inches above the panels for the title and the legend
+    fig, axes = plt.subplots(len(idx), len(chans), figsize=(3.6 * len(chans), 2.3 * len(idx) + head),
+                             squeeze=False)
     for a, i in enumerate(idx):
         p = ev.recs[i]
         for b, c in enumerate(chans):
@@ -54,15 +57,26 @@ def _plot_runs(ev: Any, idx: list[int], before: dict, after: dict, path: Path, t
                         v = y + wrap(v - y) if c == "psi" else v
                     ax.plot(p.t, v * sc, "-", lw=1.0, color=col, label=lab)
             if highlight and highlight.get("recording") == p.name and highlight.get("channel") == c:
-                ax.axvspan(highlight["t_start"], highlight["t_end"], color="orange", alpha=0.25, label="mismatch")
+                ax.axvspan(highlight["t_start"], highlight["t_end"], color="orange", alpha=0.25,
+                           label="located mismatch")
             if windows and i in windows:
-                ax.axvspan(windows[i][0], windows[i][1], color="green", alpha=0.08, label="held out")
+                ax.axvspan(windows[i][0], windows[i][1], color="green", alpha=0.08, label="held-out window")
             ax.set_title(f"{p.name}: {c} ({UNIT[c]})", fontsize=8)
+            ax.set_ylabel(f"{c} ({UNIT[c]})" + (", down" if c == "z" else ""), fontsize=7)
+            if c == "z":
+                ax.invert_yaxis()  # depth grows downwards, as in the maneuver plots
+            ax.set_xlabel("t (s)", fontsize=7)
             ax.tick_params(labelsize=7)
-            if a == 0 and b == 0:
-                ax.legend(fontsize=6)
-    fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
+    handles: dict[str, Any] = {}
+    for ax in axes.ravel():
+        for h, lab in zip(*ax.get_legend_handles_labels(), strict=True):
+            handles.setdefault(lab, h)
+    top = 1 - head / fig.get_figheight()
+    fig.suptitle(title, fontsize=10, y=1 - 0.12 / fig.get_figheight(), va="top")
+    fig.tight_layout(rect=(0, 0, 1, top))
+    if handles:  # one legend for every panel, the shaded bands included
+        fig.legend(list(handles.values()), list(handles), loc="upper center", fontsize=7, ncol=len(handles),
+                   bbox_to_anchor=(0.5, 1 - 0.38 / fig.get_figheight()), frameon=False)
     _save(fig, path)
     plt.close(fig)
 
@@ -92,13 +106,12 @@ def _plot_residuals(diag: Diagnosis, path: Path) -> None:
                 p = ev.recs[b.rec]
                 ax.plot(off + p.t[b.samples], r[b.rows], lw=0.6, color=col, label=lab if off == 0 else None)
                 off += p.duration + 5
-        ax.axhline(2, color="0.7", lw=0.5)
-        ax.axhline(-2, color="0.7", lw=0.5)
+        ax.axhspan(-2, 2, color="0.85", alpha=0.5, lw=0, label="±2 sigma (noise)")
         ax.set_ylabel(f"{c} / sigma", fontsize=8)
         ax.tick_params(labelsize=7)
         if k == 0:
-            ax.legend(fontsize=7)
-    axes[-1][0].set_xlabel("time, recordings laid end to end (s)", fontsize=8)
+            ax.legend(fontsize=7, loc="upper right")
+    axes[-1][0].set_xlabel("t (s), recordings laid end to end (5 s apart)", fontsize=8)
     fig.suptitle("residuals (simulated - measured) in units of the estimated sensor noise", fontsize=10)
     fig.tight_layout()
     _save(fig, path)
@@ -198,6 +211,7 @@ def write_report(diag: Diagnosis, out: Path) -> None:
         L += ["", "## Notes", ""] + [f"- {n}" for n in diag.notes]
     L += ["", f"Wall time: {diag.wall_time_s:.1f} s."]
     atomic_write_text(out / "report.md", "\n".join(L) + "\n")
+    write_html_report(diag, out, images)  # the same report as one self-contained HTML file (report.html)
 
 
 def _write_rrd(diag: Diagnosis, out: Path) -> str:

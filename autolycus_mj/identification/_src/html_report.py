@@ -1,0 +1,341 @@
+"""The diagnosis report as one self-contained HTML file (``report.html`` beside ``report.md``).
+
+Everything is inside the file: plots as base64 PNG ``data:`` URIs, the style sheet inline, no script and no
+request to anything outside the file, so it opens offline and can be mailed as it is. Sections: the summary,
+the mismatch map (channel x time, residuals of the baseline and of the final model in noise sigmas), the
+physics left out (effects table with 95 % confidence intervals), undecided and unexplained findings, residual
+correlates (what the baseline residual of each channel follows), the held-out NRMSE table (worst first),
+the overlays of measured vs simulated before and after (units, depth axis pointing down) and the residuals.
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import io
+import math
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from ...atomic import atomic_write_text
+from .common import DOF, INTEGRATING, STATE_INDEX, UNIT, smooth_derivative, wrap
+
+if TYPE_CHECKING:
+    from .diagnose import Diagnosis
+
+__all__ = ["write_html_report"]
+
+_CSS = """
+body { font-family: system-ui, -apple-system, 'Segoe UI', Roboto, sans-serif; margin: 2em auto; max-width: 1200px;
+       padding: 0 1em; color: #1b1b1b; line-height: 1.45; }
+h1 { font-size: 1.6em; margin-bottom: 0.2em; } h2 { font-size: 1.25em; margin-top: 1.8em;
+     border-bottom: 1px solid #ddd; padding-bottom: 0.2em; }
+table { border-collapse: collapse; margin: 0.6em 0; font-size: 0.92em; }
+th, td { border: 1px solid #ccc; padding: 0.25em 0.6em; text-align: left; vertical-align: top; }
+th { background: #f3f3f3; } td.num { text-align: right; font-variant-numeric: tabular-nums; }
+tr.bad td { background: #fff1f0; } tr.good td { background: #f0fff3; }
+img { max-width: 100%; height: auto; border: 1px solid #eee; }
+.summary { background: #f7f9fc; border: 1px solid #dde5f0; padding: 0.6em 1em; border-radius: 4px; }
+.muted { color: #666; font-size: 0.9em; } code { background: #f3f3f3; padding: 0 0.2em; }
+"""
+
+
+def _e(v: Any) -> str:
+    return html.escape(str(v), quote=True)
+
+
+def _num(v: Any, nd: int = 3) -> str:
+    if v is None or isinstance(v, bool):
+        return "–"
+    if isinstance(v, int | float | np.floating | np.integer):
+        f = float(v)
+        return "–" if not math.isfinite(f) else f"{f:.{nd}g}"
+    return _e(v)
+
+
+def _png_uri(data: bytes) -> str:
+    return "data:image/png;base64," + base64.b64encode(data).decode("ascii")
+
+
+def _fig_uri(fig: Any) -> str:
+    buf = io.BytesIO()
+    fig.savefig(buf, dpi=90, format="png")
+    return _png_uri(buf.getvalue())
+
+
+def _img(uri: str, alt: str) -> str:
+    return f'<figure><img src="{uri}" alt="{_e(alt)}"><figcaption class="muted">{_e(alt)}</figcaption></figure>'
+
+
+# ---------------------------------------------------------------------------------------------- figures
+def _residual_grid(model: Any, ev: Any) -> tuple[list[str], list[tuple[str, np.ndarray, np.ndarray]]]:
+    """Per fitted recording: (name, t, R[channel, sample]) of the fit residuals in noise sigmas (NaN = none)."""
+    r = model.result.r
+    prob = model.problem
+    chans = sorted({b.channel for b in prob.blocks}, key=lambda c: list(STATE_INDEX).index(c))
+    if r is None:
+        return chans, []
+    r = r / prob.w
+    per: dict[int, np.ndarray] = {}
+    for b in prob.blocks:
+        p = ev.recs[b.rec]
+        grid = per.setdefault(b.rec, np.full((len(chans), len(p.t)), np.nan))
+        grid[chans.index(b.channel), np.asarray(b.samples)] = r[b.rows]
+    return chans, [(ev.recs[i].name, ev.recs[i].t, g) for i, g in sorted(per.items())]
+
+
+def _mismatch_map(diag: Diagnosis) -> str | None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.colors import Normalize
+
+    pl = diag._plots
+    ev = pl["ev"]
+    rows = (("before: baseline fit", pl["baseline_model"]), ("after: with the named effects", pl["final_model"]))
+    grids = [(lab, *_residual_grid(m, ev)) for lab, m in rows]
+    if not grids[0][2]:
+        return None
+    chans = grids[0][1]
+    n_rec = len(grids[0][2])
+    widths = [max(float(t[-1] - t[0]), 1.0) for _, t, _ in grids[0][2]]
+    fig, axes = plt.subplots(2, n_rec, figsize=(min(max(3.2 * n_rec + 2, 11.0), 16), 1.6 + 0.5 * len(chans) * 2),
+                             squeeze=False, gridspec_kw={"width_ratios": widths}, layout="constrained")
+    norm = Normalize(0.0, 5.0)
+    im = None
+    for a, (lab, ch_, recs) in enumerate(grids):
+        for b, (name, t, g) in enumerate(recs):
+            ax = axes[a][b]
+            if ch_ != chans:  # the final model fits the same channels; keep rows aligned regardless
+                g2 = np.full((len(chans), g.shape[1]), np.nan)
+                for k, c in enumerate(ch_):
+                    if c in chans:
+                        g2[chans.index(c)] = g[k]
+                g = g2
+            edges = np.concatenate([t[:1], 0.5 * (t[1:] + t[:-1]), t[-1:]])
+            im = ax.pcolormesh(edges, np.arange(len(chans) + 1), np.abs(g), cmap="magma_r", norm=norm,
+                               shading="flat")
+            ax.set_yticks(np.arange(len(chans)) + 0.5, chans if b == 0 else [""] * len(chans), fontsize=7)
+            ax.invert_yaxis()
+            ax.tick_params(labelsize=7)
+            if a == 0:
+                ax.set_title(name, fontsize=8)
+            if a == 1:
+                ax.set_xlabel("time (s)", fontsize=7)
+            if b == 0:
+                ax.set_ylabel(lab.replace(": ", ":\n"), fontsize=7)
+            m = diag.mismatch
+            if a == 0 and m and m.get("recording") == name and m.get("channel") in chans:
+                k = chans.index(m["channel"])
+                ax.add_patch(plt.Rectangle((m["t_start"], k), m["t_end"] - m["t_start"], 1, fill=False,
+                                           ec="tab:cyan", lw=1.6, label="located mismatch"))
+                ax.legend(fontsize=6, loc="lower right")
+    if im is not None:
+        cb = fig.colorbar(im, ax=axes.ravel().tolist(), fraction=0.02, pad=0.01)
+        cb.set_label("|residual| / noise sigma", fontsize=7)
+        cb.ax.tick_params(labelsize=7)
+    fig.suptitle("Mismatch map: where (channel x time) the model leaves residuals above the noise\n"
+                 "(white = within the noise, dark = 5 sigma or more)", fontsize=9)
+    uri = _fig_uri(fig)
+    plt.close(fig)
+    return uri
+
+
+def _correlates(diag: Diagnosis, top: int = 4) -> list[tuple[str, float, list[tuple[str, float]]]]:
+    """What the baseline (free-run) residual of each channel follows: the signals with the largest |r|."""
+    from .diagnose import _features
+
+    pl = diag._plots
+    ev = pl["ev"]
+    states = pl.get("fit_before") or {}
+    out = []
+    chans = sorted({c for i in pl["fit_idx"] for c in ev.recs[i].channels}, key=lambda c: list(STATE_INDEX).index(c))
+    for ch in chans:
+        ys, fs = [], []
+        for i in pl["fit_idx"]:
+            s, p = states.get(i), ev.recs[i]
+            if s is None or ch not in p.channels:
+                continue
+            k = STATE_INDEX[ch]
+            res = s[:, k] - p.y[:, k]
+            if ch in ("phi", "theta", "psi"):
+                res = wrap(res)
+            ok = np.isfinite(res)
+            if ok.sum() < 10:
+                continue
+            if ch in INTEGRATING:
+                res = smooth_derivative(p.t[ok], res[ok], 1.0)
+                feats = {n: v[ok] for n, v in _features(s, p.cmd).items()}
+            else:
+                res = res[ok]
+                feats = {n: v[ok] for n, v in _features(s, p.cmd).items()}
+            ys.append(res)
+            fs.append(feats)
+        if not ys:
+            continue
+        y = np.concatenate(ys)
+        corr = {}
+        for name in fs[0]:
+            x = np.concatenate([f[name] for f in fs])
+            ok = np.isfinite(x) & np.isfinite(y)
+            if ok.sum() < 10 or np.std(x[ok]) < 1e-12 or np.std(y[ok]) < 1e-15:
+                continue
+            corr[name] = float(np.corrcoef(x[ok], y[ok])[0, 1])
+        best = sorted(corr, key=lambda n: -abs(corr[n]))[:top]
+        rms = float(np.sqrt(np.mean(y**2)))
+        out.append((ch, rms, [(n, corr[n]) for n in best]))
+    return out
+
+
+# ---------------------------------------------------------------------------------------------- sections
+def _table(head: list[str], rows: list[list[str]], classes: list[str] | None = None,
+           num: set[int] | None = None) -> str:
+    num = num or set()
+    h = "".join(f"<th>{_e(x)}</th>" for x in head)
+    body = []
+    for k, r in enumerate(rows):
+        cls = f' class="{classes[k]}"' if classes and classes[k] else ""
+        cells = "".join(f'<td class="num">{c}</td>' if j in num else f"<td>{c}</td>" for j, c in enumerate(r))
+        body.append(f"<tr{cls}>{cells}</tr>")
+    return f"<table><thead><tr>{h}</tr></thead><tbody>{''.join(body)}</tbody></table>"
+
+
+def _effects_section(diag: Diagnosis) -> str:
+    if not diag.effects:
+        return "<p>No candidate effect improves the fit significantly.</p>"
+    rows = []
+    for k, e in enumerate(diag.effects, 1):
+        ev = e["evidence"]
+        params = "<br>".join(
+            f"<code>{_e(p)}</code> = {_num(v, 4)}" + (f" ± {_num(e['ci'].get(p), 2)}" if e["ci"].get(p) else "")
+            for p, v in e["parameters"].items())
+        frac = ev.get("fraction_of_misfit_explained")
+        rows.append([str(k), f"<b>{_e(e['name'])}</b>", _e(e["explanation"]), params,
+                     f"{_num(ev['chi2_before'], 4)} → {_num(ev['chi2_after'], 4)}", _num(ev["p_value"], 2),
+                     _num(ev["delta_bic"], 3), "–" if frac is None else f"{100 * frac:.0f} %",
+                     _e(", ".join(e.get("undecided_with") or [])) or "–"])
+    return _table(["#", "effect", "what it means", "parameters (95 % CI)", "chi² before → after", "F-test p",
+                   "ΔBIC", "misfit removed", "undecided against"], rows, num={4, 5, 6, 7})
+
+
+def _holdout_section(diag: Diagnosis) -> str:
+    f = diag.fit
+    rows = []
+    for rn, d in f["before"]["holdout_nrmse"].items():
+        for c, v in d.items():
+            a = f["after"]["holdout_nrmse"][rn][c]
+            t = f["thesis"]["holdout_nrmse"][rn][c]
+            red = f["nrmse_reduction"][rn][c]
+            rows.append((a if a is not None and math.isfinite(a) else -1.0, rn, c, t, v, a, red))
+    rows.sort(key=lambda r: -r[0])  # worst (largest NRMSE after) first
+    out, cls = [], []
+    for _, rn, c, t, v, a, red in rows:
+        out.append([_e(rn), _e(c), _num(t), _num(v), _num(a), "–" if red is None else f"{100 * red:+.0f} %"])
+        cls.append("good" if red is not None and red > 0.1 else "bad" if red is not None and red < -0.05 else "")
+    sm = f.get("holdout_nrmse_summary") or {}
+    crit = ""
+    if sm.get("reduction") is not None:
+        crit = (f"<p><b>Held-out criterion</b>: mean NRMSE {sm['mean_nrmse_before']:.4f} → "
+                f"{sm['mean_nrmse_after']:.4f}, reduction {100 * sm['reduction']:.0f} % over "
+                f"{len(sm['channels'])} channel(s) ({_e(sm['basis'])}).</p>")
+    return (f"<p>Held out: {_e(f['holdout_mode'])}. Sorted by the NRMSE after, worst first.</p>"
+            + _table(["recording", "channel", "thesis", "before", "after", "reduction"], out, cls, num={2, 3, 4, 5})
+            + f"<p class='muted'>NRMSE: {_e(f['nrmse_definition'])}.</p>" + crit)
+
+
+def _correlates_section(diag: Diagnosis) -> str:
+    try:
+        items = _correlates(diag)
+    except (KeyError, ImportError, ValueError) as exc:
+        return f"<p class='muted'>residual correlates not computed: {_e(exc)}</p>"
+    if not items:
+        return "<p class='muted'>no residuals to correlate.</p>"
+    rows = []
+    for ch, rms, best in items:
+        what = "rate of the residual" if ch in INTEGRATING else "residual"
+        unit = UNIT[ch] + ("/s" if ch in INTEGRATING else "")
+        sc = math.degrees(1.0) if UNIT[ch].startswith("deg") else 1.0
+        rows.append([_e(ch), _e(DOF[ch]), _e(what), f"{rms * sc:.3g} {_e(unit)}",
+                     "; ".join(f"{_e(n)} (r = {c:+.2f})" for n, c in best) or "–"])
+    return ("<p>Correlation of the baseline model's free-run residual (simulated − measured; for the integrating "
+            "channels x, y, z, psi its time derivative, which tracks the missing force) with the motion and the "
+            "commands, over the fitted recordings. A strong correlate points at the physics behind it.</p>"
+            + _table(["channel", "dof", "signal", "RMS", "follows (largest |r| first)"], rows, num={3}))
+
+
+def _finding_lists(diag: Diagnosis) -> str:
+    s = []
+    if diag.undecided:
+        s.append("<h2>Undecided</h2><ul>")
+        for u in diag.undecided:
+            sm = u["separating_maneuver"]
+            diff = ", ".join(f"{_e(c)} {v:.1f} sigma" for c, v in sm["predicted_rms_difference_sigma"].items())
+            s.append(f"<li>{_e(u['reason'])}. Kept in the model: {_e(u['kept_in_model'])}. To separate them, "
+                     f"record <b>{_e(sm.get('in_words', sm['description']))}</b> (synth maneuver "
+                     f"<code>{_e(sm['maneuver'])}</code>, predicted difference {diff}).</li>")
+        s.append("</ul>")
+    if diag.unexplained:
+        s.append("<h2>Unexplained</h2><ul>")
+        s += [f"<li>{_e(u['description'])}.</li>" for u in diag.unexplained]
+        s.append("</ul>")
+    return "".join(s)
+
+
+def write_html_report(diag: Diagnosis, out: Path, images: list[tuple[str, str]] | None = None) -> Path:
+    """Write ``out/report.html``; ``images`` are (title, file name in ``out``) PNGs to embed (the Markdown's)."""
+    out = Path(out)
+    parts = [f"<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'><title>Diagnosis</title>"
+             f"<meta name='viewport' content='width=device-width, initial-scale=1'><style>{_CSS}</style></head>"
+             "<body><h1>Diagnosis</h1>"]
+    m = diag.mismatch
+    summ = []
+    if m:
+        summ.append(f"Largest mismatch of the baseline model: <b>{_e(m['dof'])}</b> (<code>{_e(m['channel'])}</code>)"
+                    f" in <code>{_e(m['recording'])}</code>, t = {m['t_start']:.1f}–{m['t_end']:.1f} s, "
+                    f"{_e(m['size_display'])} ({m['size_sigma']:.1f} sigma).")
+        if m.get("regime") and m["regime"].get("worst"):
+            summ.append(f"It is worst {_e(m['regime']['worst'])}.")
+    summ.append("Physics left out: " + (", ".join(f"<b>{_e(n)}</b>" for n in diag.named) or "none found") + ".")
+    sm = diag.fit.get("holdout_nrmse_summary") or {}
+    if sm.get("reduction") is not None:
+        summ.append(f"Held-out NRMSE {sm['mean_nrmse_before']:.4f} → {sm['mean_nrmse_after']:.4f} "
+                    f"({100 * sm['reduction']:+.0f} %).")
+    parts.append(f"<div class='summary'><p>{' '.join(summ)}</p></div>")
+
+    pl = diag._plots
+    if pl:
+        try:
+            uri = _mismatch_map(diag)
+        except ImportError as exc:
+            uri = None
+            parts.append(f"<p class='muted'>mismatch map not drawn: {_e(exc)}</p>")
+        if uri:
+            parts.append("<h2>Mismatch map</h2>" + _img(uri, "residual of each channel over time, in noise sigmas, "
+                                                            "before and after; recordings side by side"))
+        if m and m.get("chi2_per_sample"):
+            parts.append("<p>Misfit per channel (chi² per sample; 1 = noise): "
+                         + ", ".join(f"{_e(c)} {v:.2f}" for c, v in m["chi2_per_sample"].items()) + ".</p>")
+    parts.append("<h2>Physics the model left out</h2>" + _effects_section(diag))
+    parts.append(_finding_lists(diag))
+    if pl:
+        parts.append("<h2>Residual correlates</h2>" + _correlates_section(diag))
+    parts.append("<h2>Held-out NRMSE (free-run simulation)</h2>" + _holdout_section(diag))
+    if diag.rejected:
+        parts.append("<h2>Rejected candidates</h2>" + _table(
+            ["effect", "reason"], [[_e(r["name"]), _e(r["reason"])] for r in diag.rejected]))
+    if images:
+        parts.append("<h2>Measured vs simulated</h2>")
+        for title, name in images:
+            p = out / name
+            if p.is_file():
+                parts.append(_img(_png_uri(p.read_bytes()), title))
+    if diag.notes:
+        parts.append("<h2>Notes</h2><ul>" + "".join(f"<li>{_e(n)}</li>" for n in diag.notes) + "</ul>")
+    parts.append(f"<p class='muted'>Wall time {diag.wall_time_s:.1f} s. The same content as text: "
+                 f"<code>report.md</code>; machine-readable: <code>diagnosis.json</code>.</p></body></html>")
+    path = out / "report.html"
+    atomic_write_text(path, "\n".join(parts) + "\n")
+    return path
