@@ -30,7 +30,7 @@ from . import frames, kernel
 from .effects import EffectArrays, Effects, ThrusterState, thruster_step
 from .hydrodynamics import HydroParams, applied_wrench, generalized_forces
 from .model import build_model, rigid_body, vehicle_bodies
-from .vehicle import Coefficients, Vehicle, load_vehicle
+from .vehicle import THRUST_TOLERANCE, Coefficients, Vehicle, load_vehicle
 
 __all__ = [
     "MAX_ANGLE",
@@ -48,7 +48,6 @@ _RUNAWAY_SPEED = 50.0  # m/s or rad/s: far beyond anything this vehicle can do
 MAX_SPEED = _RUNAWAY_SPEED  # |u v w p q r| of an initial state (m/s, rad/s); the runaway check's limit
 MAX_POSITION = 1e6  # m: |x|, |y|, |z| of an initial state (MuJoCo calls 1e10 bad; float steps grow with size)
 MAX_ANGLE = 1e4  # rad: |phi|, |theta|, |psi| of an initial state (unwrapped headings of many turns pass)
-THRUST_TOLERANCE = 0.05  # a command may exceed the vehicle file's max_thrust by this fraction (rounding, logs)
 _BAD_WARNINGS = (
     (int(mujoco.mjtWarning.mjWARN_BADQACC), "acceleration", 6),
     (int(mujoco.mjtWarning.mjWARN_BADQVEL), "velocity", 6),

@@ -95,6 +95,7 @@ G_RANGE = (1.0, 30.0)  # m/s^2: Earth 9.81 (other bodies, centrifuges: edit this
 LENGTH_RANGE = (0.05, 100.0)  # m: overall length
 MAX_BALLAST = 1e5  # N: |W - B|
 MAX_THRUST_RANGE = (1e-6, 1e5)  # N per thruster
+THRUST_TOLERANCE = 0.05  # commands and recorded thrust may exceed max_thrust by this fraction (rounding, logs)
 MAX_COEFFICIENT = 1e6  # |any hydrodynamic coefficient| in SI
 DRAG_COEFFICIENT_RANGE = (0.0, 5.0)  # dimensionless drag coefficients (cd)
 FRICTION_COEFFICIENT_RANGE = (0.0, 0.1)  # skin friction (cf)

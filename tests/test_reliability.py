@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import logging
+import math
 import os
 import shutil
 import subprocess
@@ -219,8 +220,12 @@ def test_malformed_vehicle_file_is_refused_by_every_reader(case: str, tmp_path: 
     old, new, key = MALFORMED[case]
     assert VEHICLE_TEXT.count(old) >= 1
     path = _vehicle_file(tmp_path, VEHICLE_TEXT.replace(old, new, 1))
-    for reader in (load_vehicle, strip_theory.from_vehicle, mass_properties.mass_settings,
-                   mass_properties.vehicle_mass_properties):
+    for reader in (
+        load_vehicle,
+        strip_theory.from_vehicle,
+        mass_properties.mass_settings,
+        mass_properties.vehicle_mass_properties,
+    ):
         with pytest.raises(VehicleFileError) as info:
             reader(path)
         assert str(path) in str(info.value) and key in str(info.value), (reader, str(info.value))
@@ -231,7 +236,9 @@ def test_vehicle_cli_paths_refuse_and_non_utf8_names_the_file(
 ) -> None:
     from autolycus_mj.cli import main
 
-    bad = _vehicle_file(tmp_path, VEHICLE_TEXT.replace("hull_radius = { value = 0.0635", "hull_radius = { value = 63.5"))
+    bad = _vehicle_file(
+        tmp_path, VEHICLE_TEXT.replace("hull_radius = { value = 0.0635", "hull_radius = { value = 63.5")
+    )
     for argv in (["strip-theory", "--vehicle", str(bad)], ["model", "--vehicle", str(bad)]):
         assert main(argv) == 1
         assert f"{bad}: geometry.hull_radius = 63.5 m is outside" in capsys.readouterr().err
@@ -240,3 +247,163 @@ def test_vehicle_cli_paths_refuse_and_non_utf8_names_the_file(
     assert f"{latin}: not UTF-8 text (byte 0xe9 at line 1)" in capsys.readouterr().err
     good = _vehicle_file(tmp_path, VEHICLE_TEXT)
     assert main(["strip-theory", "--vehicle", str(good)]) == 0
+
+
+# ------------------------------------------------------------------ item 6: recordings that cannot be right
+REC_HEAD = "t,u,x,z,theta,psi,T_port,T_stbd,T_fore,T_aft\n"
+
+
+def _csv(rows, head=REC_HEAD):
+    return (
+        head + "".join(",".join(repr(float(v)) if not isinstance(v, str) else v for v in r) + "\n" for r in rows)
+    ).encode()
+
+
+def _base(n=50, dt=0.1, **over):
+    rows = []
+    for i in range(n):
+        r = {
+            "t": i * dt,
+            "u": 0.3,
+            "x": 0.3 * i * dt,
+            "z": 1.0,
+            "theta": 0.01,
+            "psi": 0.0,
+            "T_port": 1.0,
+            "T_stbd": 1.0,
+            "T_fore": 0.0,
+            "T_aft": 0.0,
+        }
+        for k, f in over.items():
+            r[k] = f(i, r[k])
+        rows.append([r[k] for k in REC_HEAD.strip().split(",")])
+    return rows
+
+
+def _two_turns(n, T):
+    # thesis Table 5-2 narrow turn: psi from 0 to -12.6 rad (two turns) unwrapped
+    return _base(n, T / (n - 1), psi=lambda i, v: -12.6 * i / (n - 1))
+
+
+RECORDING_CASES = {
+    "thrust 100 N (vehicle max 1.75 N)": ({"r.csv": _csv(_base(T_port=lambda i, v: 100.0 if i == 7 else v))}, "refuse"),
+    "thrust in percent (50 %)": ({"r.csv": _csv(_base(T_port=lambda i, v: 50.0))}, "refuse"),
+    "x = inf": ({"r.csv": _csv(_base(x=lambda i, v: math.inf if i == 3 else v))}, "refuse"),
+    "x = 1e9 m": ({"r.csv": _csv(_base(x=lambda i, v: 1e9 if i == 3 else v))}, "refuse"),
+    "z = -5000 m (above the surface)": ({"r.csv": _csv(_base(z=lambda i, v: -5000.0))}, "refuse"),
+    "sidecar initial_state NaN": (
+        {"r.csv": _csv(_base()), "r.json": b'{"initial_state": {"eta": [0,0,NaN,0,0,0], "nu": [0,0,0,0,0,0]}}'},
+        "refuse",
+    ),
+    "sidecar initial_state 5 values": (
+        {"r.csv": _csv(_base()), "r.json": b'{"initial_state": {"eta": [0,0,1,0,0], "nu": [0,0,0,0,0,0]}}'},
+        "refuse",
+    ),
+    "sidecar initial_state strings": (
+        {"r.csv": _csv(_base()), "r.json": b'{"initial_state": {"eta": ["0",0,1,0,0,0], "nu": [0,0,0,0,0,0]}}'},
+        "refuse",
+    ),
+    "sidecar initial_state u = 1e6": (
+        {"r.csv": _csv(_base()), "r.json": b'{"initial_state": {"eta": [0,0,1,0,0,0], "nu": [1e6,0,0,0,0,0]}}'},
+        "refuse",
+    ),
+    "theta in degrees (0-20 deg)": ({"r.csv": _csv(_base(theta=lambda i, v: 20.0 * i / 49))}, "refuse"),
+    "psi in degrees, wrapped (turn at 17 deg/s)": (
+        {"r.csv": _csv(_base(psi=lambda i, v: ((1.7 * i + 180) % 360) - 180))},
+        "refuse",
+    ),
+    "psi in degrees, slow turn 0-45 deg over 5 s": ({"r.csv": _csv(_base(psi=lambda i, v: 45.0 * i / 49))}, "refuse"),
+    "psi two turns 0 to -12.6 rad, 10 Hz (valid)": ({"r.csv": _csv(_two_turns(401, 40.0))}, "accept"),
+    "psi two turns 0 to -12.6 rad, 1 Hz (valid)": ({"r.csv": _csv(_two_turns(41, 40.0))}, "accept"),
+    "psi wrapped at +-pi in radians (valid)": (
+        {"r.csv": _csv(_base(200, 0.1, psi=lambda i, v: ((0.3 * i * 0.1 + math.pi) % (2 * math.pi)) - math.pi))},
+        "accept",
+    ),
+    "time gap of 1e6 s": ({"r.csv": _csv(_base(t=lambda i, v: v + (1e6 if i >= 25 else 0.0)))}, "refuse"),
+    "t = inf": ({"r.csv": _csv(_base(t=lambda i, v: math.inf if i == 49 else v))}, "refuse"),
+    "non-UTF-8 CSV (latin-1 comment)": ({"r.csv": "# mesur\xe9\n".encode("latin-1") + _csv(_base())}, "refuse"),
+    "UTF-8 BOM before t (valid)": ({"r.csv": b"\xef\xbb\xbf" + _csv(_base())}, "accept"),
+}
+
+
+@pytest.mark.parametrize("case", list(RECORDING_CASES))
+def test_recording_that_cannot_be_right_is_refused(case: str, tmp_path: Path) -> None:
+    from autolycus_mj.recording import RecordingError, read_recording
+
+    files, expect = RECORDING_CASES[case]
+    for name, data in files.items():
+        (tmp_path / name).write_bytes(data)
+    path = tmp_path / "r.csv"
+    before = {p.name: p.read_bytes() for p in tmp_path.iterdir()}
+    if expect == "accept":
+        rec = read_recording(path)
+        assert len(rec) > 1 and np.all(np.isfinite(rec.t))
+    else:
+        with pytest.raises(RecordingError) as info:
+            read_recording(path)
+        msg = str(info.value)
+        assert str(tmp_path) in msg  # names the file (CSV or sidecar)
+        if "sidecar" not in case and "UTF-8" not in case:
+            assert "column '" in msg and "row " in msg, msg
+    assert {p.name: p.read_bytes() for p in tmp_path.iterdir()} == before  # the input is untouched
+
+
+def test_parquet_column_of_strings_names_file_and_column(tmp_path: Path) -> None:
+    pa = pytest.importorskip("pyarrow")
+    import pyarrow.parquet as pq
+
+    from autolycus_mj.recording import RecordingError, read_recording
+
+    rows = _base()
+    cols = {k: [r[i] for r in rows] for i, k in enumerate(REC_HEAD.strip().split(","))}
+    cols["z"] = [str(v) for v in cols["z"]]
+    pq.write_table(pa.table(cols), tmp_path / "s.parquet")
+    with pytest.raises(RecordingError, match=r"s\.parquet: column 'z' has type string"):
+        read_recording(tmp_path / "s.parquet")
+    (tmp_path / "junk.parquet").write_bytes(b"not parquet at all")
+    with pytest.raises(RecordingError, match=r"junk\.parquet: not a readable Parquet file"):
+        read_recording(tmp_path / "junk.parquet")
+
+
+def test_thrust_limit_follows_the_vehicle(tmp_path: Path) -> None:
+    from autolycus_mj.recording import RecordingError, read_recording
+
+    path = tmp_path / "r.csv"
+    path.write_bytes(_csv(_base(T_port=lambda i, v: 3.0)))
+    with pytest.raises(RecordingError, match=r"'T_port', row 2: thrust 3 N exceeds the vehicle's max_thrust 1.75 N"):
+        read_recording(path)
+    assert read_recording(path, max_thrust=5.0).thrust[0, 0] == 3.0
+
+
+def test_recording_row_limit_refuses_early_in_bounded_memory(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from autolycus_mj import recording
+
+    monkeypatch.setattr(recording, "MAX_SAMPLES", 1000)
+    path = tmp_path / "long.csv"
+    path.write_bytes(_csv(_base(5000, 0.1)))
+    with pytest.raises(recording.RecordingError, match=r"long\.csv: more than 1000 rows"):
+        recording.read_recording(path)
+
+
+@pytest.mark.slow
+def test_two_million_row_recording_is_refused_within_seconds(tmp_path: Path) -> None:
+    """2e6 rows: refused after MAX_SAMPLES rows (before: 49 s and 1 GB of RSS to read it, then a fit of hours)."""
+    import resource
+    import time
+
+    from autolycus_mj import recording
+
+    path = tmp_path / "big.csv"
+    n = 2_000_000
+    with open(path, "w") as fh:
+        fh.write("t,u,T_port,T_stbd,T_fore,T_aft\n")
+        for i0 in range(0, n, 200_000):
+            t = np.arange(i0, i0 + 200_000) * 0.1
+            np.savetxt(fh, np.column_stack([t, np.full((t.size, 5), 0.5)]), delimiter=",", fmt="%.1f")
+    rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    t0 = time.perf_counter()
+    with pytest.raises(recording.RecordingError, match=rf"more than {recording.MAX_SAMPLES} rows"):
+        recording.read_recording(path)
+    assert time.perf_counter() - t0 < 120
+    grown_mb = (resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - rss0) / 1024
+    assert grown_mb < 300, grown_mb  # float64 columns of MAX_SAMPLES rows, not Python lists of 2e6 rows
