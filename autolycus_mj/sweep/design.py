@@ -189,7 +189,7 @@ def design_point(values: Mapping[str, float], coefficients: str = "final") -> De
     from autolycus_mj import mass_properties as mp_mod
     from autolycus_mj import strip_theory
     from autolycus_mj.model import default_model_path
-    from autolycus_mj.vehicle import Thruster, load_vehicle
+    from autolycus_mj.vehicle import load_vehicle
 
     vehicle = load_vehicle()
     nominal_mp = mp_mod.vehicle_mass_properties(vehicle.path)
@@ -218,7 +218,7 @@ def design_point(values: Mapping[str, float], coefficients: str = "final") -> De
             else:
                 pos = list(t.position)
                 pos["xyz".index(parts[2])] = float(v)
-                thrusters[t.name] = Thruster(t.name, tuple(pos), t.direction, t.max_thrust)  # type: ignore[arg-type]
+                thrusters[t.name] = dataclasses.replace(t, position=tuple(pos))
         else:  # pragma: no cover - build_tasks checked the keys
             raise KeyError(key)
     if comp_changes:

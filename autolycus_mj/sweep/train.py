@@ -136,7 +136,7 @@ def grid_points(grid: Mapping[str, Sequence[Any]]) -> list[dict[str, Any]]:
 
 
 def config_label(point: Mapping[str, Any]) -> str:
-    return " ".join(f"{k}={json.dumps(v)}" for k, v in point.items()) or "(defaults)"
+    return " ".join(f"{k}={json.dumps(v)}" for k, v in point.items()) or "(one configuration)"
 
 
 def build_tasks(env_id: str, seeds: Sequence[int], grid: Mapping[str, Sequence[Any]], timesteps: int | None,
