@@ -1,13 +1,18 @@
 """Gymnasium tasks for Autolycus (installed as ``autolycus_mj.envs``).
 
-Importing this package registers ``Autolycus-Depth-v0`` and ``Autolycus-Heading-v0`` (single env entry points
-and batched ``vector_entry_point``); ``gymnasium.make("autolycus_mj:Autolycus-Depth-v0")`` works once
-``autolycus_mj`` imports this package. Registration is idempotent.
+Importing this package registers ``Autolycus-Depth-v1`` / ``Autolycus-Heading-v1`` (per-thruster forward and
+reverse thrust limits as the thesis measured them, ``actuation="measured"``) and ``Autolycus-Depth-v0`` /
+``Autolycus-Heading-v0`` (every thruster +-1.75 N, ``actuation="symmetric"``, unchanged: the shipped policies
+are v0 policies), single env entry points and batched ``vector_entry_point``;
+``gymnasium.make("autolycus_mj:Autolycus-Depth-v1")`` works once ``autolycus_mj`` imports this package.
+Registration is idempotent.
 """
 
 from __future__ import annotations
 
-ENV_IDS: tuple[str, ...] = ("Autolycus-Depth-v0", "Autolycus-Heading-v0")
+ENV_IDS: tuple[str, ...] = (
+    "Autolycus-Depth-v0", "Autolycus-Heading-v0", "Autolycus-Depth-v1", "Autolycus-Heading-v1",
+)
 
 _SPECS: dict[str, dict[str, object]] = {
     "Autolycus-Depth-v0": {
@@ -19,6 +24,18 @@ _SPECS: dict[str, dict[str, object]] = {
         "entry_point": "autolycus_mj.envs.heading:HeadingEnv",
         "vector_entry_point": "autolycus_mj.envs.vector:HeadingVectorEnv",
         "max_episode_steps": 600,
+    },
+    "Autolycus-Depth-v1": {
+        "entry_point": "autolycus_mj.envs.depth:DepthEnv",
+        "vector_entry_point": "autolycus_mj.envs.vector:DepthVectorEnv",
+        "max_episode_steps": 600,
+        "kwargs": {"actuation": "measured"},
+    },
+    "Autolycus-Heading-v1": {
+        "entry_point": "autolycus_mj.envs.heading:HeadingEnv",
+        "vector_entry_point": "autolycus_mj.envs.vector:HeadingVectorEnv",
+        "max_episode_steps": 600,
+        "kwargs": {"actuation": "measured"},
     },
 }
 

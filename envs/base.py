@@ -60,6 +60,7 @@ _NOISE_STD = np.array([OBS_NOISE_STD[k] for k in NOISE_CHANNELS])
 COEFF_S_RANGE = (-0.2, 1.2)  # c = strip + s (final - strip), one s per coefficient
 BALLAST_RANGE = (-0.3, 0.3)  # N added to the nominal W - B
 GAIN_RANGE = (0.8, 1.1)  # per-thruster gain multiplier
+ACTUATIONS: tuple[str, ...] = ("symmetric", "measured")  # see TaskCore.thrust_forward / thrust_reverse
 NOISE_SCALE_RANGE = (0.0, 1.0)  # sensor-noise scale when obs_noise is None
 
 
@@ -150,8 +151,11 @@ class TaskCore:
         alive_reward: float = 1.0,
         termination_penalty: float = 100.0,
         vehicle: Vehicle | None = None,
+        actuation: str = "symmetric",
         **task_kwargs: Any,
     ) -> None:
+        if actuation not in ACTUATIONS:
+            raise ValueError(f"actuation must be one of {ACTUATIONS}, got {actuation!r}")
         if n < 1:
             raise ValueError(f"number of vehicles must be >= 1, got {n}")
         if control_dt is not None:
@@ -203,6 +207,11 @@ class TaskCore:
             ballast=self.nominal_ballast,
         )
         self.max_thrust = self.vehicle.max_thrust.astype(float)
+        # per-thruster thrust at full positive / negative command (N): "symmetric" = max_thrust both ways (-v0),
+        # "measured" = the vehicle file's forward_thrust / reverse_thrust (thesis chapter 5, -v1)
+        self.actuation = actuation
+        fwd, rev = self.vehicle.thrust_limits(actuation)
+        self.thrust_forward, self.thrust_reverse = fwd.astype(float), rev.astype(float)
         self._strip = self.vehicle.coefficients("strip") if self.randomize else None
         self._final = self.vehicle.coefficients("final") if self.randomize else None
         self._m_rb = self.sim.rigid.mass_matrix()
@@ -357,7 +366,8 @@ class TaskCore:
     def step_physics(self, action: np.ndarray, frozen: np.ndarray | None = None) -> np.ndarray:
         """Apply normalised actions (n, 4) for one control period; returns the per-vehicle ``diverged`` flags.
 
-        Non-finite actions raise ValueError; others are clipped to [-1, 1] and scaled by the max thrust.
+        Non-finite actions raise ValueError; others are clipped to [-1, 1] and scaled per thruster by the forward
+        (a >= 0) or reverse (a < 0) thrust limit of the task's ``actuation``.
         ``frozen`` vehicles (pending an autoreset) get zero thrust. If the integration diverges for a vehicle
         (:class:`SimulationDiverged`), the whole control period is redone from its start with that vehicle
         parked (at rest, zero thrust), so the other vehicles' results do not depend on it.
@@ -374,7 +384,7 @@ class TaskCore:
         a = np.clip(a, -1.0, 1.0)
         if frozen is not None:
             a = np.where(frozen[:, None], 0.0, a)
-        thrust = a * self.max_thrust
+        thrust = np.where(a >= 0.0, a * self.thrust_forward, a * self.thrust_reverse)
         diverged = np.zeros(self.n, dtype=bool)
         sim = self.sim
         qpos0, qvel0 = sim.data.qpos.copy(), sim.data.qvel.copy()

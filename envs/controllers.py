@@ -1,7 +1,10 @@
 """Classical baselines for the Autolycus tasks, with stable-baselines3's ``predict`` signature.
 
 Every controller maps observations (physical units; one ``(obs_dim,)`` or a batch ``(N, obs_dim)``) to
-normalised actions in [-1, 1] (thrust / 1.75 N, order port, stbd, fore, aft):
+normalised actions in [-1, 1] (order port, stbd, fore, aft): thrust / the thruster's forward limit where the
+thrust is positive, / its reverse limit where negative -- the limits of the env the controller drives
+(:func:`thrust_limits_for`: v1 the vehicle file's measured ``forward_thrust`` / ``reverse_thrust``, v0 1.75 N
+both ways; the registry's factories look them up):
 
     action, state = controller.predict(obs, state=None, episode_start=None, deterministic=True)
 
@@ -45,6 +48,7 @@ __all__ = [
     "get_policy",
     "obs_names_for",
     "register_policy",
+    "thrust_limits_for",
 ]
 
 T_FORCE = 1.75  # N, autodynsc.m Tforce (= the vehicle file's max thrust)
@@ -68,11 +72,25 @@ class _Controller:
     n_state = 0
 
     def __init__(self, obs_names: Sequence[str] = DEPTH_OBS_NAMES, *, dt: float = 0.1,
-                 max_thrust: float = T_FORCE) -> None:
+                 max_thrust: float = T_FORCE,
+                 thrust_limits: tuple[Sequence[float], Sequence[float]] | None = None) -> None:
+        """``thrust_limits``: (forward, reverse) thrust magnitudes (N) at full command per thruster (port, stbd,
+        fore, aft), e.g. :func:`thrust_limits_for` of the env; None: ``max_thrust`` both ways (v0)."""
         self.obs_names = tuple(obs_names)
         self.ix = obs_index(self.obs_names)
         self.dt = float(dt)
         self.max_thrust = float(max_thrust)
+        if thrust_limits is None:
+            fwd, rev = np.full(4, self.max_thrust), np.full(4, self.max_thrust)
+        else:
+            fwd, rev = (np.asarray(x, dtype=float) for x in thrust_limits)
+        for name, arr in (("forward", fwd), ("reverse", rev)):
+            if arr.shape != (4,) or not np.all(np.isfinite(arr)) or not np.all(arr > 0):
+                raise ValueError(
+                    f"{type(self).__name__}: {name} thrust limits must be 4 positive finite magnitudes in N (port, "
+                    f"stbd, fore, aft), got {arr.tolist()}"
+                )
+        self.thrust_forward, self.thrust_reverse = fwd, rev
         self._memory: np.ndarray | None = None
 
     def col(self, obs: np.ndarray, name: str) -> np.ndarray:
@@ -109,7 +127,8 @@ class _Controller:
         if episode_start is not None:
             st[np.asarray(episode_start, dtype=bool).reshape(n)] = 0.0
         thrust, new_state = self.thrust(obs2, st)
-        action = np.clip(thrust / self.max_thrust, -1.0, 1.0).astype(np.float32)
+        scale = np.where(thrust >= 0.0, self.thrust_forward, self.thrust_reverse)
+        action = np.clip(thrust / scale, -1.0, 1.0).astype(np.float32)
         if internal:
             self._memory = new_state
         out_state = None if self.n_state == 0 else new_state
@@ -200,19 +219,28 @@ class ThesisDepthPitchControl(_Controller):
         return np.column_stack([commanded_speed, commanded_speed, t_fore, t_aft]), state
 
 
+def _pair(limit: float | Sequence[float]) -> tuple[float, float]:
+    a = np.broadcast_to(np.asarray(limit, dtype=float), (2,))
+    return float(a[0]), float(a[1])
+
+
 def allocate_vertical(
-    z_force: np.ndarray, m_pitch: np.ndarray, t_max: float
+    z_force: np.ndarray, m_pitch: np.ndarray, t_max: float | Sequence[float],
+    t_rev: float | Sequence[float] | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(Tfore, Taft, z_force used) for a heave force Z = Tfore + Taft and pitch moment M = Taft x_aft - Tfore x_fore.
 
-    Pitch has priority: M is clipped to what the pair can give, then Z to the interval that keeps both
-    thrusters within +-t_max at that M.
+    ``t_max``: forward (+ = down) limit, one value or (fore, aft); ``t_rev``: reverse magnitude likewise
+    (default ``t_max``). Pitch has priority: M is clipped to what the pair can give, then Z to the interval that
+    keeps -t_rev <= T <= t_max for both thrusters at that M.
     """
+    ff, fa = _pair(t_max)
+    rf, ra = _pair(t_max if t_rev is None else t_rev)
     lever = X_FORE + X_AFT
-    m = np.clip(m_pitch, -t_max * lever, t_max * lever)
-    # |Taft| = |M + x_fore Z| / lever <= t_max  and  |Tfore| = |x_aft Z - M| / lever <= t_max
-    lo = np.maximum((-t_max * lever - m) / X_FORE, (m - t_max * lever) / X_AFT)
-    hi = np.minimum((t_max * lever - m) / X_FORE, (m + t_max * lever) / X_AFT)
+    m = np.clip(m_pitch, -(ra * X_AFT + ff * X_FORE), fa * X_AFT + rf * X_FORE)
+    # Taft = (M + x_fore Z) / lever in [-ra, fa]  and  Tfore = (x_aft Z - M) / lever in [-rf, ff]
+    lo = np.maximum((-ra * lever - m) / X_FORE, (m - rf * lever) / X_AFT)
+    hi = np.minimum((fa * lever - m) / X_FORE, (m + ff * lever) / X_AFT)
     z = np.clip(z_force, lo, hi)
     t_aft = (m + X_FORE * z) / lever
     t_fore = (X_AFT * z - m) / lever
@@ -220,17 +248,24 @@ def allocate_vertical(
 
 
 def allocate_horizontal(
-    x_force: np.ndarray, n_yaw: np.ndarray, t_max: float
+    x_force: np.ndarray, n_yaw: np.ndarray, t_max: float | Sequence[float],
+    t_rev: float | Sequence[float] | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(Tport, Tstbd, x_force used) for surge X = Tport + Tstbd and yaw moment N = (Tport - Tstbd) y_p.
 
-    Yaw has priority: N is clipped to +-2 t_max y_p, then X to keep both thrusters within +-t_max.
+    ``t_max``: forward limit, one value or (port, stbd); ``t_rev``: reverse magnitude likewise (default
+    ``t_max``). Yaw has priority: N is clipped to [-(r_port + f_stbd) y_p, (f_port + r_stbd) y_p], then X to
+    keep -t_rev <= T <= t_max for both thrusters.
     """
-    n = np.clip(n_yaw, -2 * t_max * Y_P, 2 * t_max * Y_P)
-    half_diff = n / (2 * Y_P)
-    x_lim = 2 * (t_max - np.abs(half_diff))
-    x = np.clip(x_force, -x_lim, x_lim)
-    return x / 2 + half_diff, x / 2 - half_diff, x
+    fp, fs = _pair(t_max)
+    rp, rs = _pair(t_max if t_rev is None else t_rev)
+    n = np.clip(n_yaw, -(rp + fs) * Y_P, (fp + rs) * Y_P)
+    d = n / Y_P  # Tport - Tstbd
+    # Tport = (X + d) / 2 in [-rp, fp], Tstbd = (X - d) / 2 in [-rs, fs]
+    lo = np.maximum(-2 * rp - d, -2 * rs + d)
+    hi = np.minimum(2 * fp - d, 2 * fs + d)
+    x = np.clip(x_force, lo, hi)
+    return (x + d) / 2, (x - d) / 2, x
 
 
 class PIDDepth(_Controller):
@@ -283,7 +318,7 @@ class PIDDepth(_Controller):
         integ = state[:, 0]
         z_des = self.zww_ff * w_ref * np.abs(w_ref) + self.k_w * (w_ref - zdot) + integ
         m_des = -self.k_theta * theta - self.k_q * q
-        t_fore, t_aft, z_used = allocate_vertical(z_des, m_des, self.max_thrust)
+        t_fore, t_aft, z_used = allocate_vertical(z_des, m_des, self.thrust_forward[2:], self.thrust_reverse[2:])
         saturated = np.abs(z_used - z_des) > 1e-9
         pushing = np.sign(e) == np.sign(z_des - z_used)  # error asks for more of what is saturated
         grow = ~(saturated & pushing) & (np.abs(e) < self.i_window)
@@ -301,7 +336,7 @@ class PIDDepth(_Controller):
         t_fore, t_aft = self.vertical(obs, state)
         x_des, integ_u = self.speed(obs, state)
         n_des = self.yaw(obs, state)
-        t_port, t_stbd, x_used = allocate_horizontal(x_des, n_des, self.max_thrust)
+        t_port, t_stbd, x_used = allocate_horizontal(x_des, n_des, self.thrust_forward[:2], self.thrust_reverse[:2])
         eu = self.col(obs, "speed_error")
         sat = (np.abs(x_used - x_des) > 1e-9) & (np.sign(eu) == np.sign(x_des - x_used))
         state[:, 1] = np.where(sat, integ_u, np.clip(integ_u + self.k_iu * eu * self.dt, -self.iu_max, self.iu_max))
@@ -343,7 +378,8 @@ class PIDHeading(PIDDepth):
         r_ref = np.clip(self.k_psi * e, -self.r_max, self.r_max)
         integ = state[:, 2]
         n_des = self.nrr_ff * r_ref * np.abs(r_ref) + self.k_r * (r_ref - r) + integ
-        n_lim = 2 * self.max_thrust * Y_P
+        (fp, fs), (rp, rs) = self.thrust_forward[:2], self.thrust_reverse[:2]
+        n_lim = np.where(n_des >= 0, (fp + rs) * Y_P, (rp + fs) * Y_P)
         hold = ((np.abs(n_des) > n_lim) & (np.sign(e) == np.sign(n_des))) | (np.abs(e) >= self.ipsi_window)
         state[:, 2] = np.where(hold, integ, np.clip(integ + self.k_ipsi * e * self.dt, -self.ipsi_max, self.ipsi_max))
         return n_des
@@ -406,8 +442,35 @@ def _is_heading(env_id: str) -> bool:
     return "sin_heading_error" in obs_names_for(env_id)
 
 
+def thrust_limits_for(
+    env_id: str, *, actuation: str | None = None, vehicle: Any = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """(forward, reverse) thrust magnitudes (N, port stbd fore aft) of the env ``env_id`` at full command.
+
+    ``actuation`` defaults to the one registered for ``env_id`` (v1: ``"measured"``, v0: ``"symmetric"``), and
+    ``vehicle`` to the default vehicle file; pass the env's own when it was made with other ``actuation`` /
+    ``vehicle`` keyword arguments.
+    """
+    import gymnasium
+
+    from autolycus_mj.vehicle import load_vehicle
+
+    check_env_id(env_id)
+    if actuation is None:
+        actuation = str(gymnasium.spec(env_id).kwargs.get("actuation", "symmetric"))
+    veh = load_vehicle() if vehicle is None else vehicle
+    return veh.thrust_limits(actuation)
+
+
+def _with_limits(env_id: str, kw: dict[str, Any]) -> dict[str, Any]:
+    if "thrust_limits" not in kw:
+        kw = {**kw, "thrust_limits": thrust_limits_for(env_id)}
+    return kw
+
+
 def _pid(env_id: str, **kw: Any) -> Predictor:
     names = obs_names_for(env_id)
+    kw = _with_limits(env_id, kw)
     return PIDHeading(names, **kw) if _is_heading(env_id) else PIDDepth(names, **kw)
 
 
@@ -415,8 +478,8 @@ PolicyFactory = Callable[..., Predictor]
 
 POLICIES: dict[str, PolicyFactory] = {
     "pid": _pid,
-    "thesis": lambda env_id, **kw: ThesisDepthControl(obs_names_for(env_id), **kw),
-    "thesis-bangbang": lambda env_id, **kw: ThesisDepthPitchControl(obs_names_for(env_id), **kw),
+    "thesis": lambda env_id, **kw: ThesisDepthControl(obs_names_for(env_id), **_with_limits(env_id, kw)),
+    "thesis-bangbang": lambda env_id, **kw: ThesisDepthPitchControl(obs_names_for(env_id), **_with_limits(env_id, kw)),
     "random": lambda env_id, seed=None, **kw: RandomPolicy(seed),
     "zero": lambda env_id, **kw: ZeroPolicy(),
 }

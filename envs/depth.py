@@ -1,4 +1,4 @@
-"""``Autolycus-Depth-v0``: reach and hold a commanded depth, pitch small, at a commanded forward speed."""
+"""``Autolycus-Depth-v1`` (and ``-v0``): reach and hold a commanded depth, pitch small, at a commanded forward speed."""
 
 from __future__ import annotations
 
@@ -81,24 +81,34 @@ class DepthEnv(AutolycusEnv):
     forward speed that may be zero (hovering). Autolycus has no control surfaces: depth and pitch are
     controlled by the two vertical thrusters (fore at x = +0.327 m, aft at x = -0.510 m), speed and heading
     by the two horizontal ones (port / starboard at y = -/+0.2 m). Full vertical thrust gives at most about
-    0.12 m/s of heave; the pitch restoring moment is only about 1.5 N m/rad (BG = 8.3 mm), comparable to the
-    1.46 N m that the vertical thrusters can produce differentially, so careless depth control pitches the
-    vehicle strongly.
+    0.07 m/s of heave in v1 (0.12 m/s in v0); the pitch restoring moment is only about 1.5 N m/rad (BG =
+    8.3 mm), comparable to the 0.5-0.7 N m (v0: 1.46 N m) that the vertical thrusters can produce
+    differentially, so careless depth control pitches the vehicle strongly.
 
     Conventions: SNAME (body x forward, y starboard, z down; earth z = depth, down positive), ZYX Euler angles,
     SI units, radians.
 
     ## Action Space
-    The action space is a `Box(-1, 1, (4,), float32)`: normalised thrust, scaled by the vehicle file's maximum
-    thrust (1.75 N per thruster). Out-of-range actions are clipped to [-1, 1]; a non-finite action raises
-    `ValueError`.
+    The action space is a `Box(-1, 1, (4,), float32)`: normalised thrust per thruster. Out-of-range actions are
+    clipped to [-1, 1]; a non-finite action raises `ValueError`. In **v1** (`actuation="measured"`) a positive
+    action a gives a x the thruster's forward limit and a negative one a x its reverse limit, as the thesis's
+    chapter 5 found them (vehicle file `forward_thrust` / `reverse_thrust`, sources there); in **v0**
+    (`actuation="symmetric"`) every thruster gives a x 1.75 N both ways (sec. 4.7's initial assumption).
 
-    | Num | Action                        | Control Min | Control Max | Thruster | Type (Unit)                   |
-    |-----|-------------------------------|-------------|-------------|----------|-------------------------------|
-    | 0   | port horizontal thruster      | -1          | 1           | port     | force, x 1.75 N (+ = forward) |
-    | 1   | starboard horizontal thruster | -1          | 1           | stbd     | force, x 1.75 N (+ = forward) |
-    | 2   | fore vertical thruster        | -1          | 1           | fore     | force, x 1.75 N (+ = down)    |
-    | 3   | aft vertical thruster         | -1          | 1           | aft      | force, x 1.75 N (+ = down)    |
+    | Num | Action                        | Min | Max | Thruster | v1: reverse .. forward (N)  | v0 (N)     | + =     |
+    |-----|-------------------------------|-----|-----|----------|-----------------------------|------------|---------|
+    | 0   | port horizontal thruster      | -1  | 1   | port     | -1.5 .. +1.75               | +-1.75     | forward |
+    | 1   | starboard horizontal thruster | -1  | 1   | stbd     | -1.5 (assumed) .. +1.75     | +-1.75     | forward |
+    | 2   | fore vertical thruster        | -1  | 1   | fore     | -0.643 (assumed) .. +0.75   | +-1.75     | down    |
+    | 3   | aft vertical thruster         | -1  | 1   | aft      | -0.514 (assumed) .. +0.60   | +-1.75     | down    |
+
+    The measured values: 0.75 N fore and 0.60 N aft at full command in the full-thrust descent (sec. 5.4.3, the
+    vertical propellers are smaller, sec. 4.7), -1.5 N for the port thruster at 100 % astern in the narrow turn
+    (sec. 5.5.2, reverse flow derated); the starboard 90 % setting was fitted as 1.6 N, consistent with 1.75 N
+    at full command. The vertical and starboard reverse limits were not measured: they take the port's reverse
+    derating 1.5/1.75. v1 has 0.43x (down) and 0.37x (up) the vertical force of v0: full thrust gives about
+    0.07 m/s of heave (v0: about 0.12 m/s). `env.unwrapped.task.thrust_forward` / `thrust_reverse` hold the
+    limits in use.
 
     The starboard thruster alone turns the vehicle to port (r < 0).
 
@@ -148,7 +158,8 @@ class DepthEnv(AutolycusEnv):
     Position x = y = 0, depth z0 ~ U(`depth_range`) (default 2-20 m); roll and pitch ~ U(-3, 3) deg each;
     heading ~ U(-180, 180) deg; u ~ U(0, 0.1) m/s, v, w ~ U(-0.02, 0.02) m/s; p, q, r ~ U(-0.02, 0.02) rad/s;
     thrusters at rest. The target depth is ~ U(max(low, z0 - `max_depth_change`), min(high, z0 +
-    `max_depth_change`)) (default change at most 4 m, reachable in about 35 s at the vehicle's top heave speed),
+    `max_depth_change`)) (default change at most 4 m, reachable in about 35 s at v0's top heave speed, about
+    60 s at v1's: `autolycus_mj.envs.bounds` gives each episode's lower bound on the RMS error),
     the commanded speed is 0 with probability `zero_speed_prob` (0.25), else ~ U(`speed_range`) (0-0.25 m/s).
 
     With `randomize=True`, each episode also draws (reproducibly from the seed):
@@ -186,12 +197,13 @@ class DepthEnv(AutolycusEnv):
     ## Arguments
     ```python
     import autolycus_mj, gymnasium as gym
-    env = gym.make("Autolycus-Depth-v0", randomize=True, obs_noise=1.0)
+    env = gym.make("Autolycus-Depth-v1", randomize=True, obs_noise=1.0)
     ```
 
     | Parameter             | Type              | Default       | Description                                      |
     |-----------------------|-------------------|---------------|--------------------------------------------------|
     | `coefficients`        | str, Coefficients | `"final"`     | coefficient set: `"final"` (fitted) or `"strip"` |
+    | `actuation`           | str               | v1 `measured` | `"measured"` (v1) or `"symmetric"` (v0) limits   |
     | `randomize`           | bool              | `False`       | domain randomisation (see Starting State)        |
     | `obs_noise`           | float or None     | `None`        | noise scale; None: 0, or U(0, 1) randomised      |
     | `ballast`             | float or None     | vehicle file  | W - B in N (+ = heavy)                           |
@@ -215,11 +227,16 @@ class DepthEnv(AutolycusEnv):
     | `alive_reward`        | float             | `1.0`         | *reward_alive* per step                          |
     | `termination_penalty` | float             | `100.0`       | minus *reward_termination*                       |
 
-    The batched version, `gymnasium.make_vec("Autolycus-Depth-v0", num_envs=N)`, steps N vehicles in one
+    The batched version, `gymnasium.make_vec("Autolycus-Depth-v1", num_envs=N)`, steps N vehicles in one
     MuJoCo model (`autolycus_mj.envs.vector.DepthVectorEnv`).
 
     ## Version History
-    * v0: initial version.
+    * v1: per-thruster forward and reverse thrust limits as the thesis measured them (chapter 5; see Action
+      Space): the vertical thrusters give 0.75 / 0.60 N down and 0.64 / 0.51 N up instead of 1.75 N, reverse
+      horizontal thrust is 1.5 N. Same observations, rewards, starts and defaults otherwise. Policies trained
+      on v0 have 2.3-2.9x the vertical authority they meet on v1.
+    * v0: initial version (every thruster +-1.75 N, sec. 4.7's assumption); still registered, unchanged (the
+      shipped policies are v0 policies).
     """
 
     task_cls = DepthTask

@@ -1,4 +1,4 @@
-"""``Autolycus-Heading-v0``: cruise at a commanded speed, reach and hold a commanded heading, holding depth."""
+"""``Autolycus-Heading-v1`` (and ``-v0``): cruise at a commanded speed, reach and hold a heading, holding depth."""
 
 from __future__ import annotations
 
@@ -66,25 +66,27 @@ class HeadingTask(TaskCore):
 class HeadingEnv(AutolycusEnv):
     r"""
     ## Description
-    Heading control of the Autolycus AUV (S.C. Tang, MIT 1999; see `Autolycus-Depth-v0` for the vehicle and
+    Heading control of the Autolycus AUV (S.C. Tang, MIT 1999; see `Autolycus-Depth-v1` for the vehicle and
     the simulation). The vehicle cruises at a commanded forward speed and must turn to and hold a commanded
     heading while holding its starting depth with small pitch and roll. Heading is controlled by differential
-    horizontal thrust (yaw moment (T_port - T_stbd) x 0.2 m, at most 0.7 N m, for a top yaw rate of about
-    6.5 deg/s: a 180 deg turn takes about 30 s), speed by their common mode, depth and pitch by the vertical
+    horizontal thrust (yaw moment (T_port - T_stbd) x 0.2 m, at most (1.75 + 1.5) x 0.2 = 0.65 N m in v1 (one
+    thruster ahead, the other astern; v0: 0.7 N m), for a top yaw rate of about 6.2 deg/s (v0: 6.5 deg/s): a
+    180 deg turn takes about 30 s), speed by their common mode, depth and pitch by the vertical
     thrusters. Heading errors wrap around: the error is wrap(target - psi) in [-180, 180) deg.
 
     Conventions: SNAME (body x forward, y starboard, z down; earth z = depth, down positive; heading psi
     positive clockwise seen from above, i.e. bow to starboard), ZYX Euler angles, SI units, radians.
 
     ## Action Space
-    `Box(-1, 1, (4,), float32)`, as in `Autolycus-Depth-v0`:
+    `Box(-1, 1, (4,), float32)`, as in `Autolycus-Depth-v1` (v0: `Autolycus-Depth-v0`): a positive action a
+    gives a x the thruster's forward limit, a negative one a x its reverse limit.
 
-    | Num | Action                        | Control Min | Control Max | Thruster | Type (Unit)                   |
-    |-----|-------------------------------|-------------|-------------|----------|-------------------------------|
-    | 0   | port horizontal thruster      | -1          | 1           | port     | force, x 1.75 N (+ = forward) |
-    | 1   | starboard horizontal thruster | -1          | 1           | stbd     | force, x 1.75 N (+ = forward) |
-    | 2   | fore vertical thruster        | -1          | 1           | fore     | force, x 1.75 N (+ = down)    |
-    | 3   | aft vertical thruster         | -1          | 1           | aft      | force, x 1.75 N (+ = down)    |
+    | Num | Action                        | Min | Max | Thruster | v1: reverse .. forward (N)  | v0 (N)     | + =     |
+    |-----|-------------------------------|-----|-----|----------|-----------------------------|------------|---------|
+    | 0   | port horizontal thruster      | -1  | 1   | port     | -1.5 .. +1.75               | +-1.75     | forward |
+    | 1   | starboard horizontal thruster | -1  | 1   | stbd     | -1.5 (assumed) .. +1.75     | +-1.75     | forward |
+    | 2   | fore vertical thruster        | -1  | 1   | fore     | -0.643 (assumed) .. +0.75   | +-1.75     | down    |
+    | 3   | aft vertical thruster         | -1  | 1   | aft      | -0.514 (assumed) .. +0.60   | +-1.75     | down    |
 
     Out-of-range actions are clipped; a non-finite action raises `ValueError`. Starboard thrust alone gives
     r < 0 (turns to port).
@@ -147,11 +149,15 @@ class HeadingEnv(AutolycusEnv):
     | `heading_weight`  | float          | `1.0`          | weight of *reward_heading* (per pi rad of error) |
     | `precision_scale` | float          | 5 deg          | width of *reward_precision*, rad                 |
 
-    The batched version: `gymnasium.make_vec("Autolycus-Heading-v0", num_envs=N)`
+    The batched version: `gymnasium.make_vec("Autolycus-Heading-v1", num_envs=N)`
     (`autolycus_mj.envs.vector.HeadingVectorEnv`).
 
     ## Version History
-    * v0: initial version.
+    * v1: per-thruster forward and reverse thrust limits as the thesis measured them (see
+      `Autolycus-Depth-v1`): reverse horizontal thrust 1.5 N (yaw moment at most 0.65 N m instead of 0.7),
+      vertical thrusters 0.75 / 0.60 N down, 0.64 / 0.51 N up (depth hold has far less authority). Otherwise
+      as v0.
+    * v0: initial version (every thruster +-1.75 N); still registered, unchanged.
     """
 
     task_cls = HeadingTask

@@ -253,3 +253,62 @@ def test_episode_recording_columns():
     for col in ("depth_cmd", "heading_cmd", "error", "reward", "reward_depth", "z", "theta", "T_aft"):
         assert len(rec[col]) == n
     np.testing.assert_allclose(rec["depth_cmd"] - rec["z"], rec["error"], atol=1e-9)
+
+
+# ------------------------------------------------------------------ asymmetric limits (issue #11, v1)
+def test_asymmetric_allocation_stays_within_forward_and_reverse_limits():
+    rng = np.random.default_rng(2)
+    z, m = rng.uniform(-3, 3, 2000), rng.uniform(-1.5, 1.5, 2000)
+    fwd, rev = (0.75, 0.60), (0.643, 0.514)
+    tf, ta, zu = allocate_vertical(z, m, fwd, rev)
+    assert np.all(tf <= 0.75 + 1e-9) and np.all(tf >= -0.643 - 1e-9)
+    assert np.all(ta <= 0.60 + 1e-9) and np.all(ta >= -0.514 - 1e-9)
+    np.testing.assert_allclose(tf + ta, zu, atol=1e-9)
+    m_got = ta * 0.510 - tf * 0.327
+    feasible = (m >= -(0.514 * 0.510 + 0.75 * 0.327)) & (m <= 0.60 * 0.510 + 0.643 * 0.327)
+    np.testing.assert_allclose(m_got[feasible], m[feasible], atol=1e-9)  # pitch has priority
+    # the full down force is reachable at zero moment only up to what both can give with M = 0
+    tf0, ta0, z0 = allocate_vertical(np.array([5.0, -5.0]), np.zeros(2), fwd, rev)
+    assert z0[0] > 1.0 and z0[1] < -0.9
+    x, n = rng.uniform(-4, 4, 2000), rng.uniform(-0.8, 0.8, 2000)
+    tp, ts, xu = allocate_horizontal(x, n, (1.75, 1.75), (1.5, 1.5))
+    assert np.all(tp <= 1.75 + 1e-9) and np.all(tp >= -1.5 - 1e-9)
+    assert np.all(ts <= 1.75 + 1e-9) and np.all(ts >= -1.5 - 1e-9)
+    ok = np.abs(n) <= 3.25 * 0.2
+    np.testing.assert_allclose(((tp - ts) * 0.2)[ok], n[ok], atol=1e-9)
+    np.testing.assert_allclose(tp + ts, xu, atol=1e-9)
+    # symmetric limits give exactly the old allocation
+    for args in ((z, m), ):
+        np.testing.assert_array_equal(np.array(allocate_vertical(*args, 1.75)),
+                                      np.array(allocate_vertical(*args, 1.75, 1.75)))
+
+
+def test_controllers_use_the_limits_of_the_env_they_drive():
+    from autolycus_mj.envs.controllers import thrust_limits_for
+
+    f1, r1 = thrust_limits_for("Autolycus-Depth-v1")
+    np.testing.assert_allclose(f1, [1.75, 1.75, 0.75, 0.60])
+    np.testing.assert_allclose(r1, [1.5, 1.5, 0.643, 0.514])
+    f0, r0 = thrust_limits_for("Autolycus-Depth-v0")
+    np.testing.assert_allclose(f0, 1.75)
+    np.testing.assert_allclose(r0, 1.75)
+    for env_id in ("Autolycus-Depth-v1", "Autolycus-Heading-v1"):
+        pid = get_policy("pid", env_id)
+        np.testing.assert_allclose(pid.thrust_forward, f1)
+        np.testing.assert_allclose(pid.thrust_reverse, r1)
+    # a large depth error saturates the vertical thrusters at their v1 limits exactly (action +-1, not beyond)
+    pid = get_policy("pid", "Autolycus-Depth-v1")
+    a, _ = pid.predict(_obs(depth_error=3.0, target_speed=0.0), state=np.zeros((1, 3)))
+    t = np.where(a >= 0, a * f1, a * r1)
+    # level (no pitch moment asked): the fore thruster at its 0.75 N limit, the aft at the zero-moment share
+    assert abs(t[2] - 0.75) < 1e-6 and abs(t[3] * 0.510 - t[2] * 0.327) < 1e-6
+    assert np.all(np.abs(a) <= 1.0)
+    with pytest.raises(ValueError, match="thrust limits"):
+        PIDDepth(thrust_limits=([1.0, 1.0, 0.0, 1.0], [1.0] * 4))
+
+
+def test_pid_on_v1_settles_depth_and_heading():
+    for env_id in ("Autolycus-Depth-v1", "Autolycus-Heading-v1"):
+        s = summarize(evaluate_policy(env_id, get_policy("pid", env_id), episodes=4,
+                                      env_kwargs={"randomize": True}, record=0))
+        assert s["terminated_fraction"] == 0.0 and s["settled_fraction"] == 1.0, (env_id, s)

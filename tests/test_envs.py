@@ -492,3 +492,72 @@ def test_ppo_runs_on_the_batched_env():  # about 3 s on 2 cores, so not marked s
     assert model.num_timesteps >= 128
     action, _ = model.predict(venv.reset(), deterministic=True)
     assert action.shape == (2, 4)
+
+
+# ------------------------------------------------------------------ v1: thesis-measured actuation (issue #11)
+V1_IDS = ("Autolycus-Depth-v1", "Autolycus-Heading-v1")
+V1_FORWARD = [1.75, 1.75, 0.75, 0.60]  # N at full positive command: vehicle file forward_thrust
+V1_REVERSE = [1.5, 1.5, 0.643, 0.514]  # N at full negative command: vehicle file reverse_thrust
+
+
+@pytest.mark.parametrize("env_id", V1_IDS)
+def test_v1_gymnasium_check_env(env_id):
+    env = _make(env_id, randomize=True, obs_noise=1.0)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        check_env(env.unwrapped)
+    unexpected = [str(w.message) for w in caught if not any(a in str(w.message) for a in ACCEPTED_WARNINGS)]
+    assert not unexpected, unexpected
+
+
+@pytest.mark.parametrize("version", ["v0", "v1"])
+def test_actuation_scales_each_thruster_by_its_forward_or_reverse_limit(version):
+    fwd = [1.75] * 4 if version == "v0" else V1_FORWARD
+    rev = [1.75] * 4 if version == "v0" else V1_REVERSE
+    for task in ("Depth", "Heading"):
+        env = _make(f"Autolycus-{task}-{version}").unwrapped
+        env.reset(seed=3)
+        _, _, _, _, info = env.step(np.array([1.0, -1.0, 0.5, -0.5]))
+        np.testing.assert_allclose(info["thrust"], [fwd[0], -rev[1], 0.5 * fwd[2], -0.5 * rev[3]], atol=1e-12)
+        _, _, _, _, info = env.step(np.array([-1.0, 1.0, -1.0, 1.0]))
+        np.testing.assert_allclose(info["thrust"], [-rev[0], fwd[1], -rev[2], fwd[3]], atol=1e-12)
+        venv = gym.make_vec(f"Autolycus-{task}-{version}", num_envs=2)
+        venv.reset(seed=3)
+        *_, vinfo = venv.step(np.array([[1.0, -1.0, 0.5, -0.5]] * 2))
+        np.testing.assert_allclose(vinfo["thrust"][1], [fwd[0], -rev[1], 0.5 * fwd[2], -0.5 * rev[3]], atol=1e-12)
+        venv.close()
+
+
+def test_v0_registered_as_it_was_and_v1_measured():
+    for task in ("Depth", "Heading"):
+        assert "actuation" not in gym.spec(f"Autolycus-{task}-v0").kwargs  # v0: the constructor's symmetric default
+        assert gym.spec(f"Autolycus-{task}-v1").kwargs == {"actuation": "measured"}
+        assert _make(f"Autolycus-{task}-v0").unwrapped.task.actuation == "symmetric"
+    with pytest.raises(ValueError, match="actuation"):
+        _make("Autolycus-Depth-v1", actuation="measurd")
+    # v0 and v1 with the symmetric override are the same task
+    a = _make("Autolycus-Depth-v0").unwrapped
+    b = _make("Autolycus-Depth-v1", actuation="symmetric").unwrapped
+    a.reset(seed=5)
+    b.reset(seed=5)
+    for _ in range(5):
+        oa = a.step(np.array([0.3, -0.7, 1.0, -1.0]))[0]
+        ob = b.step(np.array([0.3, -0.7, 1.0, -1.0]))[0]
+    np.testing.assert_array_equal(oa, ob)
+
+
+def test_v1_full_vertical_thrust_descends_at_the_thesis_rate():
+    """Full down thrust on both vertical thrusters (the thesis's full-thrust descent: 0.075 m/s measured, 0.073
+    simulated) against v0's 1.75 N each (about 0.12 m/s)."""
+    rates = {}
+    for version in ("v0", "v1"):
+        env = _make(f"Autolycus-Depth-{version}", depth_range=(3.0, 3.0)).unwrapped
+        env.reset(seed=0)
+        for _ in range(400):
+            _, _, _, _, info = env.step(np.array([0.0, 0.0, 1.0, 1.0]))
+        rates[version] = float(info["nu"][2])
+    assert 0.06 < rates["v1"] < 0.085, rates
+    assert rates["v0"] > 0.11, rates
+    doc = DepthEnv.__doc__
+    assert "* v1:" in doc and "* v0:" in doc and "0.75" in doc and "-1.5" in doc
+    assert "* v1:" in HeadingEnv.__doc__
