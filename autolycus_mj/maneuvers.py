@@ -71,7 +71,10 @@ class Expectation:
     """One figure of one maneuver: what the thesis's simulation gave and what the real vehicle did.
 
     ``key`` names the entry of :func:`steady_state`; ``scale`` converts it to the display ``unit``
-    (e.g. rad -> deg). ``tolerance`` is relative (0.03 = 3 %); None makes the row informational.
+    (e.g. rad -> deg). ``tolerance`` is relative (0.03 = 3 %) to the thesis's simulation figure; None makes
+    that grade informational. ``real_tolerance`` grades the model against what the real vehicle did: pass when
+    the model is within that fraction of ``real_range`` (0 inside it, else relative to the nearest bound);
+    None leaves the real-vehicle grade informational.
     """
 
     key: str
@@ -85,6 +88,10 @@ class Expectation:
     scale: float = 1.0
     absolute: bool = False  # compare |value| (yaw rates: the thesis quotes magnitudes)
     note: str = ""
+    real_tolerance: float | None = None
+
+
+REAL_TOLERANCE = 0.10  # the real-vehicle figures are 1999 pool/tank readings (sensors, stopwatch, eye): 10 %
 
 
 @dataclass(frozen=True)
@@ -109,6 +116,8 @@ _AMPLITUDE_NOTE = (
     "solution ±1.49 deg / 27.0 s, which this exact-added-mass model reproduces (extremes -1.77/+1.28)"
 )
 
+NARROW_TURN_YAW_RATE = (720.0 - 360.0) / (93.6 - 49.1)  # deg/s, Table 5-2: the real vehicle's second circle
+
 MANEUVERS: dict[str, Maneuver] = {
     m.name: m
     for m in (
@@ -126,7 +135,8 @@ MANEUVERS: dict[str, Maneuver] = {
                 "the real run used port 90 %, stbd 100 %"
             ),
             expectations=(
-                Expectation("surge_speed", "surge speed", "m/s", 0.30, 0.03, "0.30-0.35", (0.30, 0.35)),
+                Expectation("surge_speed", "surge speed", "m/s", 0.30, 0.03, "0.30-0.35", (0.30, 0.35),
+                            real_tolerance=REAL_TOLERANCE),
                 Expectation(
                     "settling_time", "time to steady speed (2 %)", "s", 7.0, None, "~8", (8.0, 8.0),
                     thesis_text="~7",
@@ -152,7 +162,8 @@ MANEUVERS: dict[str, Maneuver] = {
             real_figure="Fig. 5-5",
             source="sec. 5.1 (b)(i), 5.4.1: 2 x 10.45 g, B = W - 0.205 N",
             expectations=(
-                Expectation("descent_rate", "descent rate dz/dt", "m/s", 0.028, 0.03, "0.027", (0.027, 0.027)),
+                Expectation("descent_rate", "descent rate dz/dt", "m/s", 0.028, 0.03, "0.027", (0.027, 0.027),
+                            real_tolerance=REAL_TOLERANCE),
                 Expectation(
                     "pitch", "pitch", "deg", -0.6, None, "±2 (oscillating)", None, thesis_text="~-0.6", scale=_DEG
                 ),
@@ -170,8 +181,20 @@ MANEUVERS: dict[str, Maneuver] = {
             source="sec. 5.1 (b)(ii), 5.4.2: 2 x 26.71 g, B = W - 0.524 N",
             expectations=(
                 Expectation(
-                    "descent_rate", "descent rate dz/dt", "m/s", 0.046, 0.03, "0.04 then 0.07", (0.04, 0.07),
-                    note="real vehicle: hull compression, neutral near the surface, sinking below ~1.5 m",
+                    "descent_rate", "descent rate dz/dt", "m/s", 0.046, 0.03, "two rates (rows below)", None,
+                    note="real vehicle: two rates, not a range a constant rate can fall into (the thesis: hull "
+                    "compression, neutral near the surface, sinking below ~1.5 m); graded in the next two rows",
+                ),
+                Expectation(
+                    "descent_rate_first_15s", "descent rate, first 15 s", "m/s", None, None, "~0.04", (0.04, 0.04),
+                    real_tolerance=REAL_TOLERANCE,
+                    note="real vehicle: about 0.04 m/s for about 15 s (Fig. 5-7); model: dz/dt over 0-15 s from rest",
+                ),
+                Expectation(
+                    "descent_rate_15_65s", "descent rate, 15-65 s", "m/s", None, None, "~0.07", (0.07, 0.07),
+                    real_tolerance=REAL_TOLERANCE,
+                    note="real vehicle: then about 0.07 m/s to the bottom at about 65 s (Fig. 5-7); a constant-"
+                    "buoyancy model cannot have both rates",
                 ),
                 Expectation("pitch", "pitch", "deg", -1.0, None, "0 to -5", (-5.0, 0.0), thesis_text="~-1", scale=_DEG),
             ),
@@ -187,7 +210,8 @@ MANEUVERS: dict[str, Maneuver] = {
             real_figure="Fig. 5-9",
             source="Table 5-1 (full thrust descend) and autodynsc.m OPENLOOPDOWN: Tfore 0.75 N, Taft 0.6 N",
             expectations=(
-                Expectation("descent_rate", "descent rate dz/dt", "m/s", 0.073, 0.03, "0.075", (0.075, 0.075)),
+                Expectation("descent_rate", "descent rate dz/dt", "m/s", 0.073, 0.03, "0.075", (0.075, 0.075),
+                            real_tolerance=REAL_TOLERANCE),
                 Expectation(
                     "pitch", "pitch", "deg", -1.75, None, "0 to -6", (-6.0, 0.0), thesis_text="-1.5 to -2",
                     scale=_DEG,
@@ -207,13 +231,14 @@ MANEUVERS: dict[str, Maneuver] = {
             expectations=(
                 Expectation(
                     "yaw_rate", "yaw rate |r|", "deg/s", 5.6, 0.03, "~5.3", (5.3, 5.3), scale=_DEG, absolute=True,
-                    note="turn to port: r < 0 (Fig. 5-12(a))",
+                    note="turn to port: r < 0 (Fig. 5-12(a))", real_tolerance=REAL_TOLERANCE,
                 ),
                 Expectation(
                     "turning_diameter", "turning diameter (last circle)", "m", 4.0, 0.03, "~4.5", (4.5, 4.5),
-                    thesis_text="~4",
+                    thesis_text="~4", real_tolerance=REAL_TOLERANCE,
                 ),
-                Expectation("surge_speed", "surge speed", "m/s", 0.19, 0.03, "0.20-0.25", (0.20, 0.25)),
+                Expectation("surge_speed", "surge speed", "m/s", 0.19, 0.03, "0.20-0.25", (0.20, 0.25),
+                            real_tolerance=REAL_TOLERANCE),
             ),
         ),
         Maneuver(
@@ -228,10 +253,15 @@ MANEUVERS: dict[str, Maneuver] = {
             source="sec. 5.5.2 and autodynsc.m OPENLOOPFORWARD: Tstbd 1.6 N (90 %), Tport -1.5 N (reverse derated)",
             expectations=(
                 Expectation(
-                    "yaw_rate", "yaw rate |r|", "deg/s", 6.1, 0.03, "6.4-7.7", (6.4, 7.7), scale=_DEG, absolute=True
+                    "yaw_rate", "yaw rate |r|", "deg/s", 6.1, 0.03, "8.1", (NARROW_TURN_YAW_RATE,) * 2, scale=_DEG,
+                    absolute=True, real_tolerance=REAL_TOLERANCE,
+                    note="real steady yaw rate from Table 5-2: (720 - 360) / (93.6 - 49.1) = 8.09 deg/s (second "
+                    "circle; quarter turns 7.8-8.3 deg/s); the 6.4-7.7 deg/s the text quotes are cumulative means "
+                    "from rest, 0-90 ... 0-720 deg",
                 ),
                 Expectation(
-                    "turning_diameter", "turning diameter (second circle)", "m", 0.44, 0.03, "0.43-0.53", (0.43, 0.53)
+                    "turning_diameter", "turning diameter (second circle)", "m", 0.44, 0.03, "0.43-0.53", (0.43, 0.53),
+                    real_tolerance=REAL_TOLERANCE,
                 ),
                 Expectation(
                     "turning_diameter_first", "turning diameter (first circle)", "m", 0.63, None, "0.53",
@@ -342,7 +372,9 @@ def steady_state(rec: Recording, maneuver: str | Maneuver | None = None) -> dict
     ``pitch`` (theta), ``yaw_rate`` (r), ``speed_over_ground``. Over the whole run: ``settling_time`` (u
     stays within 2 % of its steady value from then on), ``max_abs_yaw_rate``. Pitch oscillation over the
     window: ``pitch_period`` (mean interval between upward zero crossings of theta - mean), ``pitch_amplitude``
-    (half of max - min), ``pitch_min``, ``pitch_max``, ``pitch_cycles``. Turns (the heading covers a full
+    (half of max - min), ``pitch_min``, ``pitch_max``, ``pitch_cycles``. The two phases of the real 53.4 g
+    descent: ``descent_rate_first_15s`` (dz / dt over 0-15 s) and ``descent_rate_15_65s`` (over 15-65 s, the
+    real vehicle reached the bottom after about 65 s), NaN where the run is shorter. Turns (the heading covers a full
     circle after the settle time): ``yaw_rate``, ``surge_speed`` and ``turning_diameter`` (circle fit) over the
     last full circle, ``turning_diameter_sog`` = 2 speed-over-ground / |r|, and ``turning_diameter_first``
     (circle fit over the first revolution from t = 0). Figures that cannot be measured are NaN.
@@ -361,6 +393,11 @@ def steady_state(rec: Recording, maneuver: str | Maneuver | None = None) -> dict
     out["surge_speed"] = float(np.mean(u[w_]))
     out["heave_velocity"] = float(np.mean(w[w_]))
     out["descent_rate"] = float((z[w_][-1] - z[w_][0]) / (tw[-1] - tw[0]))
+    for key, (a, b) in (("descent_rate_first_15s", (0.0, 15.0)), ("descent_rate_15_65s", (15.0, 65.0))):
+        if t[0] <= a + 1e-9 and t[-1] >= b - 1e-9:
+            out[key] = float((np.interp(b, t, z) - np.interp(a, t, z)) / (b - a))
+        else:
+            out[key] = float("nan")
     out["pitch"] = float(np.mean(th[w_]))
     out["yaw_rate"] = float(np.mean(r[w_]))
     out["max_abs_yaw_rate"] = float(np.max(np.abs(r)))
@@ -425,10 +462,18 @@ class ValidationRow:
     real: str
     real_gap_pct: float | None  # model vs the real vehicle's range: 0 inside, else % from the nearest bound
     note: str = ""
+    real_status: str = "info"  # "pass", "FAIL" or "info": the model against what the real vehicle did
+    real_tolerance_pct: float | None = None
 
     @property
     def passed(self) -> bool | None:
+        """Graded against the thesis's simulation (the model reproduces the thesis); None if informational."""
         return None if self.status == "info" else self.status == "pass"
+
+    @property
+    def passed_real(self) -> bool | None:
+        """Graded against what the real vehicle did; None if informational."""
+        return None if self.real_status == "info" else self.real_status == "pass"
 
     def as_dict(self) -> dict[str, Any]:
         d = asdict(self)
@@ -454,6 +499,9 @@ def _row(m: Maneuver, e: Expectation, figures: Mapping[str, float]) -> Validatio
         else:
             bound = lo if value < lo else hi
             gap = 100.0 * (value - bound) / abs(bound) if bound != 0 else None
+    real_status = "info"
+    if e.real_tolerance is not None and e.real_range is not None:
+        real_status = "pass" if gap is not None and abs(gap) <= 100.0 * e.real_tolerance else "FAIL"
     return ValidationRow(
         maneuver=m.name,
         quantity=e.label,
@@ -467,6 +515,8 @@ def _row(m: Maneuver, e: Expectation, figures: Mapping[str, float]) -> Validatio
         real=e.real,
         real_gap_pct=gap,
         note=e.note,
+        real_status=real_status,
+        real_tolerance_pct=None if e.real_tolerance is None else 100.0 * e.real_tolerance,
     )
 
 
@@ -477,7 +527,14 @@ def validate(
     recordings: Mapping[str, Recording] | None = None,
     dt: float | None = None,
 ) -> list[ValidationRow]:
-    """Simulate the maneuvers (or use the given recordings) and compare them with the thesis and reality."""
+    """Simulate the maneuvers (or use the given recordings) and compare them with the thesis and reality.
+
+    Each row carries two grades: ``status`` against the thesis's own simulation (does this model reproduce
+    the thesis? tolerance ``tol %``) and ``real_status`` against what the real vehicle did (chapter 5 and
+    Table 5-2, tolerance ``real tol %``, :data:`REAL_TOLERANCE`). ``validate --strict`` exits 1 when a row fails
+    the first grade, ``--strict-real`` when one fails the second (with the final coefficients several do: the
+    narrow-turn yaw rate, the two-rate 53.4 g descent -- real findings about the model, reported, not hidden).
+    """
     names = list(MANEUVERS) if maneuvers is None else [get_maneuver(n).name for n in maneuvers]
     rows: list[ValidationRow] = []
     for name in names:
@@ -499,7 +556,7 @@ def _fmt(v: float | None, digits: int = 4) -> str:
 def format_validation(rows: Sequence[ValidationRow], *, title: str | None = None) -> str:
     """Plain aligned text table of validation rows (with notes as footnotes)."""
     head = ["maneuver", "quantity", "unit", "thesis sim", "model", "diff %", "tol %", "status", "real vehicle",
-            "vs real %"]
+            "vs real %", "real tol %", "real status"]
     body, notes = [], []
     for r in rows:
         mark = ""
@@ -511,6 +568,7 @@ def format_validation(rows: Sequence[ValidationRow], *, title: str | None = None
             "-" if r.diff_pct is None else f"{r.diff_pct:+.1f}",
             "-" if r.tolerance_pct is None else f"{r.tolerance_pct:g}",
             r.status, r.real, "-" if r.real_gap_pct is None else f"{r.real_gap_pct:+.1f}",
+            "-" if r.real_tolerance_pct is None else f"{r.real_tolerance_pct:g}", r.real_status,
         ])
     widths = [max(len(str(c)) for c in col) for col in zip(head, *body, strict=True)]
     line = "  ".join("-" * w for w in widths)
@@ -521,7 +579,12 @@ def format_validation(rows: Sequence[ValidationRow], *, title: str | None = None
     out.append(line)
     n_fail = sum(r.status == "FAIL" for r in rows)
     n_pass = sum(r.status == "pass" for r in rows)
-    out.append(f"{n_pass} passed, {n_fail} failed, {len(rows) - n_pass - n_fail} informational")
+    out.append(f"against the thesis's simulation: {n_pass} passed, {n_fail} failed, "
+               f"{len(rows) - n_pass - n_fail} informational")
+    r_fail = sum(r.real_status == "FAIL" for r in rows)
+    r_pass = sum(r.real_status == "pass" for r in rows)
+    out.append(f"against the real vehicle: {r_pass} passed, {r_fail} failed, {len(rows) - r_pass - r_fail} "
+               f"informational")
     out.extend(f"[{i}] {n}" for i, n in enumerate(notes, start=1))
     return "\n".join(out)
 
@@ -536,6 +599,7 @@ def _validation_json(rows: Sequence[ValidationRow], coefficients: Any) -> str:
         "coefficients": cname,
         "coefficient_values": cvalues,
         "passed": all(r.passed is not False for r in rows),
+        "passed_real": all(r.passed_real is not False for r in rows),
         "rows": [r.as_dict() for r in rows],
     }
     return json.dumps(doc, indent=2)
@@ -669,7 +733,8 @@ def _cmd_validate(args: argparse.Namespace) -> int:
         atomic_write_text(args.out / "validation.txt", format_validation(rows) + "\n")
         print(f"recordings and plots: {args.out}")
     failed = [r for r in rows if r.status == "FAIL"]
-    return 1 if (args.strict and failed) else 0
+    failed_real = [r for r in rows if r.real_status == "FAIL"]
+    return 1 if (args.strict and failed) or (args.strict_real and failed_real) else 0
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -703,5 +768,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     v.add_argument("--out", type=Path, help="also write the recordings, plots and validation.txt here")
     v.add_argument("--no-plots", action="store_true", help="with --out: skip the PNG plots")
     v.add_argument("--json", type=Path, help="write the table as JSON")
-    v.add_argument("--strict", action="store_true", help="exit 1 if any row fails")
+    v.add_argument("--strict", action="store_true",
+                   help="exit 1 if any row fails against the thesis's simulation (the 'status' column)")
+    v.add_argument("--strict-real", action="store_true",
+                   help="exit 1 if any row fails against what the real vehicle did (the 'real status' column)")
     v.set_defaults(func=_cmd_validate)

@@ -247,3 +247,43 @@ def test_strip_set_misses_the_thesis_as_chapter_5_says():
     d = rows[("descent_20g", "descent rate dz/dt")]
     assert d.status == "FAIL" and d.model == pytest.approx(math.sqrt(0.205 / 81.1292), rel=0.01)
     assert rows[("surge", "pitch oscillation amplitude (half p-p)")].model > 30.0
+
+
+# ------------------------------------------------------------------ graded against the real vehicle (issue #11)
+def test_narrow_turn_is_graded_against_the_real_steady_yaw_rate(rows):
+    from autolycus_mj.maneuvers import NARROW_TURN_YAW_RATE
+
+    # Table 5-2: 360 deg at 49.1 s, 720 deg at 93.6 s (second circle), not the cumulative means 6.4-7.7 deg/s
+    assert NARROW_TURN_YAW_RATE == pytest.approx(8.09, abs=0.005)
+    r = rows[("narrow_turn", "yaw rate |r|")]
+    assert r.status == "pass"  # the model reproduces the thesis's simulation (6.1 deg/s) ...
+    assert r.real_status == "FAIL" and r.passed_real is False  # ... which turned 25 % slower than the vehicle
+    assert r.real_gap_pct == pytest.approx(100.0 * (r.model - NARROW_TURN_YAW_RATE) / NARROW_TURN_YAW_RATE)
+    assert r.real_gap_pct < -20.0
+
+
+def test_53g_descent_is_graded_as_two_rates(rows):
+    steady = rows[("descent_53g", "descent rate dz/dt")]
+    assert steady.real_gap_pct is None and steady.real_status == "info"  # no range for a constant rate to fall in
+    first = rows[("descent_53g", "descent rate, first 15 s")]
+    late = rows[("descent_53g", "descent rate, 15-65 s")]
+    assert first.real_tolerance_pct == 10.0 and late.real_tolerance_pct == 10.0
+    # a constant-buoyancy model descends at one rate: the later phase is no faster than the first
+    assert late.model < 1.3 * first.model
+    assert late.real_status == "FAIL" and late.real_gap_pct < -25.0  # the vehicle sank at about 0.07 m/s
+    assert first.real_status in ("pass", "FAIL")
+
+
+def test_real_grades_and_strict_real_cli(tmp_path, capsys):
+    from autolycus_mj.maneuvers import format_validation
+
+    rows_ = validate("final", maneuvers=["narrow_turn"])
+    text = format_validation(rows_)
+    assert "real status" in text and "against the real vehicle: " in text
+    path = tmp_path / "v.json"
+    assert cli.main(["validate", "--maneuver", "narrow_turn", "--strict", "--json", str(path)]) == 0
+    doc = json.loads(path.read_text())
+    assert doc["passed"] is True and doc["passed_real"] is False
+    assert cli.main(["validate", "--maneuver", "narrow_turn", "--strict-real"]) == 1
+    assert cli.main(["validate", "--maneuver", "descent_full_thrust", "--strict-real"]) == 0
+    capsys.readouterr()
