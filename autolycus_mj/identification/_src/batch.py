@@ -135,8 +135,13 @@ def prepare(
             a = np.full(12, np.nan)
             for c in measured:
                 i = STATE_INDEX[c]
+                # an anchor is a smoothed measurement: a channel with fewer than 10 samples per segment (sparse
+                # or visually read data) has none to smooth, and its segments are not anchored
+                if np.sum(np.isfinite(y[:, i])) < 10 * max(t[-1] / segment, 1.0):
+                    continue
                 a[i] = local_fit(t, y[:, i], float(t[k]), hwc[c])
-            anchors[k] = a
+            if np.isfinite(a).any():
+                anchors[k] = a
     cmd = np.asarray(rec.thrust, dtype=float)[keep]
     anchor_sigma = {}
     for c in measured:
@@ -266,6 +271,23 @@ class Evaluator:
         self._m_rb: np.ndarray | None = None
         self.vehicle_steps = 0
         self.batches = 0
+        # recording -> a copy truncated to its first seconds (see add_init_copies)
+        self.init_copies: dict[int, int] = {}
+
+    def add_init_copies(self, recs: Sequence[int], seconds: float = 10.0) -> list[int]:
+        """Truncated copies (first ``seconds``, the same noise estimates and start measurements, no anchors)
+        of recordings ``recs``, on which their initial states are pre-estimated cheaply; returns their indices."""
+        out = []
+        for r in recs:
+            if r not in self.init_copies:
+                p = self.recs[r]
+                t_end = min(p.duration, max(seconds, float(p.t[min(4, len(p.t) - 1)])))
+                cp = prepare(p.rec, self.dt, segment=None, channels=p.channels, sigma=p.sigma, t_end=t_end)
+                cp.eta0, cp.nu0, cp.prior = p.eta0.copy(), p.nu0.copy(), dict(p.prior)
+                self.init_copies[r] = len(self.recs)
+                self.recs.append(cp)
+            out.append(self.init_copies[r])
+        return out
 
     # ------------------------------------------------------------------ simulators
     def _sim(self, n: int) -> tuple[Simulator, int]:

@@ -40,7 +40,7 @@ from .common import (
     smooth_derivative,
     wrap,
 )
-from .fit import init_defs, initial_states, nrmse, select_coefficients, summarize
+from .fit import estimate_starts, init_defs, initial_states, nrmse, select_coefficients, summarize
 from .library import CANDIDATES, LOCATORS, explain, not_testable_reason, separating_words, starts
 from .lm import LMResult, Problem, levenberg_marquardt, run_concurrently, run_one
 from .params import INIT_STATE, ParamDef, ParamSpace, coefficient_param, effect_param, with_start
@@ -125,9 +125,15 @@ class Diagnosis:
     def named(self) -> list[str]:
         return [e["name"] for e in self.effects]
 
+    @property
+    def headline(self) -> str:
+        """The one-line summary (:func:`headline`)."""
+        return headline(self.fit, self.effects, self.unexplained, getattr(self, "proposed", []))
+
     def as_dict(self) -> dict[str, Any]:
         return {
             "schema": 1,
+            "headline": self.headline,
             "effects": self.effects,
             "rejected": self.rejected,
             "undecided": self.undecided,
@@ -151,6 +157,52 @@ class Diagnosis:
 
             write_report(self, out)
         return path
+
+
+WORSE_FACTOR = 1.1  # a held-out channel whose NRMSE grows by more than 10 % counts as worse
+
+
+def holdout_changes(fit_section: dict[str, Any]) -> tuple[list[tuple[str, str, float]], list[tuple[str, str, float]]]:
+    """(worse, better): held-out (recording, channel, NRMSE after / before) beyond :data:`WORSE_FACTOR` either
+    way, worst (best) first."""
+    worse, better = [], []
+    b, a = fit_section.get("before", {}).get("holdout_nrmse", {}), fit_section.get("after", {}).get("holdout_nrmse", {})
+    for rn, d in b.items():
+        for c, vb in d.items():
+            va = a.get(rn, {}).get(c)
+            if vb is None or va is None or not (math.isfinite(vb) and math.isfinite(va)) or vb <= 0:
+                continue
+            q = va / vb
+            if q > WORSE_FACTOR:
+                worse.append((rn, c, q))
+            elif q < 1 / WORSE_FACTOR:
+                better.append((rn, c, q))
+    return sorted(worse, key=lambda t: -t[2]), sorted(better, key=lambda t: t[2])
+
+
+def headline(fit_section: dict[str, Any], effects: Sequence[dict[str, Any]], unexplained: Sequence[dict[str, Any]],
+             proposed: Sequence[dict[str, Any]] = ()) -> str:
+    """One line that cannot contradict the held-out table: a held-out channel that gets worse is said first
+    (with its factor), then what was named, then the held-out criterion in words ("down"/"UP")."""
+    worse, better = holdout_changes(fit_section)
+    parts = []
+    if worse:
+        shown = ", ".join(f"{c} on {rn} {q:.1f}x" for rn, c, q in worse[:3]) + (" ..." if len(worse) > 3 else "")
+        parts.append(f"HELD-OUT ERROR WORSENS on {len(worse)} channel(s) ({shown} the baseline's NRMSE)")
+    names = [e["name"] for e in effects]
+    parts.append("named: " + ", ".join(names) if names else "no effect named")
+    if proposed:
+        parts.append("proposed term(s): " + ", ".join(str(p.get("term")) for p in proposed))
+    if unexplained:
+        parts.append("unexplained: " + ", ".join(f"{u['dof']} ({u['channel']})" for u in unexplained))
+    sm = fit_section.get("holdout_nrmse_summary") or {}
+    red = sm.get("reduction")
+    if red is not None:
+        word = "down" if red >= 0 else "UP"
+        parts.append(f"held-out NRMSE {word} {abs(red):.0%} over {len(sm.get('channels', []))} "
+                     f"{'misfit ' if sm.get('basis') == 'misfit channels' else ''}channel(s)"
+                     + (f"; better on {len(better)}, worse on {len(worse)}" if worse else ""))
+    return "; ".join(parts)
 
 
 def _jsonable(o: Any) -> Any:
@@ -203,34 +255,14 @@ def _space(
     return ParamSpace(defs, coefs, Effects())
 
 
-HOLDOUT_START_WINDOW = 10.0  # s: a held-out recording's initial state is estimated from its first seconds
-
-
-def _estimate_starts(ev: Evaluator, hold_idx: Sequence[int], start_idx: Sequence[int],
-                     models: Sequence[tuple[Coefficients, Effects]], max_iter: int = 8) -> list[dict[int, np.ndarray]]:
-    """The initial state of every held-out recording under each model, estimated (free run, measurements as
-    priors, unmeasured components free) from its first :data:`HOLDOUT_START_WINDOW` seconds only
-    (``start_idx``: those truncated copies); the rest of the recording is never seen. All models in one batch."""
-    if not hold_idx:
-        return [{} for _ in models]
-    gens, spaces = [], []
-    for c, e in models:
-        sp = ParamSpace(init_defs(ev, start_idx, None), c, e)
-        spaces.append(sp)
-        gens.append(levenberg_marquardt(Problem(ev, sp, start_idx, anchor=False), np.zeros(len(sp)),
-                                        max_iter=max_iter, min_sensitivity=0.3))
-    results = run_concurrently(ev, gens)
-    out = []
-    for sp, res in zip(spaces, results, strict=True):
-        st = initial_states(sp, res.x, ev) if res.success else {}
-        out.append({h: st[s] for h, s in zip(hold_idx, start_idx, strict=True) if s in st})
-    return out
-
-
 def _holdout_chi2(ev: Evaluator, idx: Sequence[int], models: Sequence[tuple[Coefficients, Effects]],
-                  windows: dict[int, tuple[float, float]], starts_: Sequence[dict[int, np.ndarray]]) -> list[float]:
-    """Free-run chi^2 (noise units) of each model on the held-out recordings from its own estimated starts,
-    all in one batch."""
+                  windows: dict[int, tuple[float, float]],
+                  starts_: Sequence[dict[int, np.ndarray]] | None = None) -> list[float]:
+    """Free-run chi^2 (noise units) of each model on the held-out recordings from its own estimated starts
+    (``starts_``; None: estimated here from their first seconds, :func:`fit.estimate_starts`), all in one
+    batch."""
+    if starts_ is None:
+        starts_ = estimate_starts(ev, idx, models)
     jobs = [Job(i, c, e, st[i][:6] if i in st else None, st[i][6:] if i in st else None, anchor=False)
             for (c, e), st in zip(models, starts_, strict=True) for i in idx]
     res = ev.run(jobs)
@@ -646,14 +678,9 @@ def diagnose(
                      f"held out (the held-out score simulates the whole recording and scores the last "
                      f"{1 - DEFAULT_SPLIT:.0%})")
         windows = {len(fit_prep) + i: (DEFAULT_SPLIT * p.duration, p.duration) for i, p in enumerate(hold_prep)}
-    # truncated copies of the held-out recordings: their initial states are estimated from these alone
-    start_prep = [prepare(p.rec, dt, segment=None, t_end=min(p.duration, max(HOLDOUT_START_WINDOW,
-                                                                              float(p.t[min(4, len(p.t) - 1)]))))
-                  for p in hold_prep]
-    ev = Evaluator(fit_prep + hold_prep + start_prep, vehicle=vehicle, dt=dt, factory=factory)
+    ev = Evaluator(fit_prep + hold_prep, vehicle=vehicle, dt=dt, factory=factory)
     fit_idx = list(range(len(fit_prep)))
     hold_idx = list(range(len(fit_prep), len(fit_prep) + len(hold_prep)))
-    start_idx = list(range(len(fit_prep) + len(hold_prep), len(fit_prep) + 2 * len(hold_prep)))
     zs = np.concatenate([p.y[:, STATE_INDEX["z"]] for p in fit_prep if "z" in p.channels] or [np.zeros(0)])
     zs = zs[np.isfinite(zs)]
     z_max = float(zs.max()) + 1.0 if zs.size else None
@@ -670,7 +697,9 @@ def diagnose(
     else:
         coef_names, selection = list(params), {"selected": list(params), "method": "given"}
     log(f"baseline coefficients: {coef_names}")
-    space0 = _space(coef_names, base, base, {}, ev, fit_idx, {}, z_max, None)
+    # every recording's start: pre-estimated on its first seconds with the prior model, then fitted with the rest
+    starts0 = estimate_starts(ev, fit_idx, [(base, Effects())])[0]
+    space0 = _space(coef_names, base, base, {}, ev, fit_idx, starts0, z_max, None)
     prob0 = Problem(ev, space0, fit_idx)
     res0 = run_one(ev, levenberg_marquardt(prob0, np.zeros(len(space0)), max_iter=25, min_sensitivity=0.3))
     if not res0.success:
@@ -767,7 +796,7 @@ def diagnose(
         evals: dict[str, dict[str, Any]] = {}
         names_b = list(best)
         h_models = [current.coefficients_effects()] + [best[n].coefficients_effects() for n in names_b]
-        hchi = _holdout_chi2(ev, hold_idx, h_models, windows, _estimate_starts(ev, hold_idx, start_idx, h_models))
+        hchi = _holdout_chi2(ev, hold_idx, h_models, windows)
         for name, m in best.items():
             st = _stats(current, m, name, crit)
             h0, h1 = hchi[0], hchi[1 + names_b.index(name)]
@@ -880,7 +909,7 @@ def diagnose(
             if full in fv:
                 ent["parameters"][k] = fv[full]
         ent["explanation"] = explain(ent["name"], ent["parameters"], ent["ci"], ent["identified_parameters"])
-    st_b, st_a, st_t = _estimate_starts(ev, hold_idx, start_idx, [(c0, e0), (c1, e1), (base, Effects())])
+    st_b, st_a, st_t = estimate_starts(ev, hold_idx, [(c0, e0), (c1, e1), (base, Effects())])
     free_before = _free_run(ev, hold_idx, c0, e0, st_b)
     free_after = _free_run(ev, hold_idx, c1, e1, st_a)
     free_thesis = _free_run(ev, hold_idx, base, Effects(), st_t)
@@ -917,8 +946,8 @@ def diagnose(
     if unexplained and crit.propose_terms:
         from .terms import propose_terms
 
-        proposed, term_notes = propose_terms(ev, current, hold_idx=hold_idx, windows=windows, veto=veto,
-                                             criteria=crit, log=log)
+        proposed, term_notes = propose_terms(ev, current, dofs=[u["dof"] for u in unexplained], hold_idx=hold_idx,
+                                             windows=windows, veto=veto, criteria=crit, log=log)
         notes += term_notes
     # --- end of the term proposal ---
     diag = Diagnosis(

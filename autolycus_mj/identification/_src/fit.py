@@ -17,7 +17,7 @@ from ...recording import Recording, atomic_write_text
 from ...vehicle import Coefficients, Vehicle, load_vehicle
 from .batch import Evaluator, Prepared, SimulatorFactory, prepare
 from .common import STATE_INDEX, load_recordings, wrap
-from .lm import LMResult, Problem, effective_samples, intervals, levenberg_marquardt, run_one
+from .lm import LMResult, Problem, effective_samples, intervals, levenberg_marquardt, run_concurrently, run_one
 from .params import (
     INIT_STATE,
     THESIS_COEFFICIENTS,
@@ -27,6 +27,7 @@ from .params import (
     effect_param,
     init_param,
     parse_param_names,
+    with_start,
 )
 
 INIT_COMPONENTS = INIT_STATE  # every state at the start of a recording is estimated
@@ -325,6 +326,32 @@ def free_run_states(ev: Evaluator, recs: Sequence[int], coefficients: Coefficien
     return dict(zip(recs, res, strict=True))
 
 
+START_WINDOW = 10.0  # s: initial states are pre-estimated from each recording's first seconds
+
+
+def estimate_starts(ev: Evaluator, recs: Sequence[int], models: Sequence[tuple[Coefficients, Effects]],
+                    *, seconds: float = START_WINDOW, max_iter: int = 8) -> list[dict[int, np.ndarray]]:
+    """The initial state (12,) of every recording in ``recs`` under each model, estimated by a free-run fit
+    (measurements as priors, unmeasured components free) to the recording's first ``seconds`` only (truncated
+    copies), all models in one batch. Used as the start of the full fits and for held-out recordings, whose
+    remainder is never seen by it."""
+    if not recs:
+        return [{} for _ in models]
+    copies = ev.add_init_copies(recs, seconds)
+    gens, spaces = [], []
+    for c, e in models:
+        sp = ParamSpace(init_defs(ev, copies, None), c, e)
+        spaces.append(sp)
+        gens.append(levenberg_marquardt(Problem(ev, sp, copies, anchor=False), np.zeros(len(sp)),
+                                        max_iter=max_iter, min_sensitivity=0.3))
+    results = run_concurrently(ev, gens)
+    out = []
+    for sp, res in zip(spaces, results, strict=True):
+        st = initial_states(sp, res.x, ev) if res.success else {}
+        out.append({r: st[c] for r, c in zip(recs, copies, strict=True) if c in st})
+    return out
+
+
 def initial_states(space: ParamSpace, x: np.ndarray, ev: Evaluator) -> dict[int, np.ndarray]:
     """The estimated initial state (12,) (eta then nu) of every recording with initial-state parameters."""
     out: dict[int, np.ndarray] = {}
@@ -379,7 +406,10 @@ def fit(
             raise RuntimeError("the recordings are not sensitive to any coefficient; name --params explicitly")
     z_max = max((float(np.nanmax(p.y[:, STATE_INDEX["z"]])) for p in ev.recs if "z" in p.channels), default=None)
     starts = {n: v for e, d in eff.as_dict().items() for k, v in d.items() if (n := f"{e}.{k}") in names}
-    defs = build_defs(names, base, z_max=z_max, starts=starts) + init_defs(ev, idx, free_initial)
+    x0s = estimate_starts(ev, idx, [(base, eff)])[0] if free_initial is not False else {}
+    defs = build_defs(names, base, z_max=z_max, starts=starts) + [
+        with_start(d, float(x0s[d.rec][INIT_STATE.index(d.key)])) if d.rec in x0s else d
+        for d in init_defs(ev, idx, free_initial)]
     space = ParamSpace(defs, base, eff)
     prob = Problem(ev, space, idx)
     res = run_one(ev, levenberg_marquardt(prob, np.zeros(len(space)), max_iter=max_iter, prune=True,

@@ -141,12 +141,19 @@ class Problem:
                 if s is None:
                     continue
                 p = self.ev.recs[r]
+                n_s = len(s)
                 for b in rec_rows[r]:
                     i = STATE_INDEX[b.channel]
-                    d = s[b.samples, i] - p.y[b.samples, i]
+                    m = b.samples < n_s
+                    if not m.all():
+                        sm = b.samples[m]
+                        rows = np.arange(b.rows.start, b.rows.stop)[m]
+                    else:
+                        sm, rows = b.samples, np.arange(b.rows.start, b.rows.stop)
+                    d = s[sm, i] - p.y[sm, i]
                     if b.channel in ANGLES:
                         d = wrap(d)
-                    J[b.rows, j] = (d / p.sigma[b.channel] * self.w[b.rows] - r0[b.rows]) / h
+                    J[rows, j] = (d / p.sigma[b.channel] * self.w[rows] - r0[rows]) / h
         sp_idx = list(sp.prior_idx)
         for j, _, _ in plan:
             if j in sp_idx:

@@ -147,7 +147,14 @@ def write_report(diag: Diagnosis, out: Path) -> None:
         except ImportError:
             pass
     rrd_note = _write_rrd(diag, out)
-    L: list[str] = ["# Diagnosis", ""]
+    L: list[str] = ["# Diagnosis", "", f"**{diag.headline}**", ""]
+    from .diagnose import holdout_changes
+
+    worse, _ = holdout_changes(diag.fit)
+    if worse:
+        L += ["**Held-out error worsens** after the fit on: " + ", ".join(
+            f"`{rn}` {c} (NRMSE {q:.2f}x the baseline's)" for rn, c, q in worse) + ". The named effects do not "
+              "generalise there (see the held-out table).", ""]
     m = diag.mismatch
     if m:
         L += ["## Where the model and the recordings disagree (baseline fit)", "",
