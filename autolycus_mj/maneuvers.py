@@ -665,7 +665,14 @@ def run_all(out_dir: str | Path, coefficients: Any = "final", *, plots: bool = T
 
 # ---------------------------------------------------------------------------------------------- CLI
 def _cmd_simulate(args: argparse.Namespace) -> int:
+    from .atomic import check_output_dir, check_output_file, sidecars
     from .rollout import ThrustSchedule
+
+    inputs = sidecars([args.schedule_file]) if args.schedule_file is not None else []
+    name = args.maneuver if args.maneuver is not None else "custom"
+    check_output_dir(args.out, inputs=inputs, outputs=(f"{name}.csv", f"{name}.json"))  # before simulating
+    if args.rerun is not None:
+        check_output_file(args.rerun, inputs=inputs, suffixes=(".rrd",))
 
     given = [args.maneuver is not None, args.schedule is not None, args.schedule_file is not None]
     if sum(given) != 1:
@@ -717,6 +724,12 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 
 
 def _cmd_validate(args: argparse.Namespace) -> int:
+    from .atomic import check_output_dir, check_output_file
+
+    if args.out is not None:
+        check_output_dir(args.out)
+    if args.json is not None:
+        check_output_file(args.json)
     recs = None
     if args.out is not None:
         recs = {}

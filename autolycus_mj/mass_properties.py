@@ -430,6 +430,12 @@ def regenerate(xml_path: str | os.PathLike[str], vehicle_toml: str | os.PathLike
 def _cmd_model(args: argparse.Namespace) -> int:
     xml = Path(args.xml) if args.xml else default_xml_path()
     vehicle = Path(args.vehicle) if args.vehicle else default_vehicle_path()
+    if args.regenerate:  # rewrites the XML in place: it must be a writable file, and not the vehicle file
+        from .atomic import OutputPathError, check_output_file
+
+        if not xml.is_file():
+            raise OutputPathError(f"{xml}: MJCF file does not exist (or is not a file)")
+        check_output_file(xml, inputs=[vehicle])
     rc = 0
     if args.audit:
         csv_path, _ = mass_settings(vehicle)

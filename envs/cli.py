@@ -157,9 +157,18 @@ def episode_recording(episode: dict[str, Any], env_id: str, policy: str) -> Any:
 
 
 def run_evaluate(args: argparse.Namespace) -> int:
+    from autolycus_mj.atomic import check_output_dir, check_output_file
+
     from .controllers import POLICIES, check_env_id, get_policy
     from .metrics import evaluate_policy, summarize
 
+    policy_inputs = [n for n in args.policies if Path(n).exists()]
+    if args.json:  # output paths are checked before any episode runs
+        check_output_file(args.json, inputs=policy_inputs)
+    if args.plots:
+        check_output_dir(args.plots, inputs=policy_inputs, outputs=())
+    if args.rerun:
+        check_output_file(args.rerun, inputs=policy_inputs, suffixes=(".rrd",))
     env_id = check_env_id(args.env)
     names = list(args.policies)
     if any(n not in POLICIES for n in names):

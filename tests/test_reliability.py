@@ -407,3 +407,109 @@ def test_two_million_row_recording_is_refused_within_seconds(tmp_path: Path) -> 
     assert time.perf_counter() - t0 < 120
     grown_mb = (resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - rss0) / 1024
     assert grown_mb < 300, grown_mb  # float64 columns of MAX_SAMPLES rows, not Python lists of 2e6 rows
+
+
+# ------------------------------------------------------------------ item 5: outputs never replace inputs
+def _small_recording(path: Path) -> Path:
+    rec = run(Simulator(backend="numpy"), ThrustSchedule.parse("0: 1 1 0 0"), 3.0, record_dt=0.1)
+    rec.select(["u", "z", "theta", "psi"]).to_csv(path)
+    assert path.with_suffix(".json").exists()
+    return path
+
+
+def _snapshot(folder: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(folder)): p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
+def test_fit_never_overwrites_its_input_sidecar(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from autolycus_mj.cli import main
+
+    monkeypatch.chdir(tmp_path)
+    _small_recording(tmp_path / "fit.csv")
+    before = _snapshot(tmp_path)
+    assert main(["fit", "fit.csv", "--params", "Xuu", "--max-iter", "1", "--out", "."]) == 1
+    assert "fit.json: writing it would replace the input fit.json" in capsys.readouterr().err
+    assert _snapshot(tmp_path) == before
+    (tmp_path / "afile").write_text("x\n")
+    assert main(["fit", "fit.csv", "--out", "afile"]) == 1
+    assert "afile: exists and is not a folder" in capsys.readouterr().err
+
+
+def test_simulate_never_overwrites_its_schedule_file(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from autolycus_mj.cli import main
+
+    _small_recording(tmp_path / "custom.csv")
+    before = _snapshot(tmp_path)
+    argv = ["simulate", "--schedule-file", str(tmp_path / "custom.csv"), "--out", str(tmp_path), "--no-plots"]
+    assert main(argv) == 1
+    assert "would replace the input" in capsys.readouterr().err
+    assert _snapshot(tmp_path) == before
+    (tmp_path / "adir").mkdir()
+    out = tmp_path / "o2"
+    assert main(["simulate", "surge", "--duration", "2", "--out", str(out), "--rerun", str(tmp_path / "adir")]) == 1
+    assert "is a folder; a file name is expected" in capsys.readouterr().err
+    assert not out.exists() or not any(out.iterdir())  # nothing simulated or written
+
+
+def test_output_checks(tmp_path: Path) -> None:
+    from autolycus_mj.atomic import (
+        OutputPathError,
+        atomic_write_text,
+        check_output_dir,
+        check_output_file,
+    )
+
+    f = tmp_path / "file.txt"
+    f.write_text("x\n")
+    with pytest.raises(OutputPathError, match="exists and is not a folder"):
+        check_output_dir(f)
+    with pytest.raises(OutputPathError, match="cannot create the output folder"):
+        check_output_dir(f / "sub")
+    with pytest.raises(OutputPathError, match="is a folder; a file name is expected"):
+        check_output_file(tmp_path)
+    with pytest.raises(OutputPathError, match="is an input of this command"):
+        check_output_file(f, inputs=[f])
+    with pytest.raises(OutputPathError, match="holds the input"):
+        check_output_dir(tmp_path, inputs=[f])
+    assert check_output_dir(tmp_path / "new" / "deep") == tmp_path / "new" / "deep"
+    # a killed write's temporary file (its process is gone) is removed on the next run into the folder; a live
+    # writer's is kept
+    dead = tmp_path / ".fit.99999999.abcdefgh.tmp.json"
+    live = tmp_path / f".fit.{os.getpid()}.abcdefgh.tmp.json"
+    dead.write_text("{")
+    live.write_text("{")
+    check_output_dir(tmp_path)
+    assert not dead.exists() and live.exists()
+    atomic_write_text(tmp_path / "ok.txt", "fine\n")
+    assert (tmp_path / "ok.txt").read_text() == "fine\n"
+
+
+@pytest.mark.skipif(hasattr(os, "geteuid") and os.geteuid() == 0, reason="root writes into read-only folders")
+def test_read_only_output_folder_is_refused(tmp_path: Path) -> None:
+    from autolycus_mj.atomic import OutputPathError, check_output_dir
+
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    os.chmod(ro, 0o500)
+    try:
+        with pytest.raises(OutputPathError, match="cannot write in"):
+            check_output_dir(ro)
+    finally:
+        os.chmod(ro, 0o700)
+
+
+def test_evaluate_and_model_check_outputs_before_work(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    pytest.importorskip("gymnasium")
+    from autolycus_mj.cli import main
+
+    (tmp_path / "adir").mkdir()
+    (tmp_path / "afile").write_text("x\n")
+    ev = ["evaluate", "--env", "Autolycus-Depth-v0", "--policies", "pid", "--episodes", "1"]
+    assert main([*ev, "--json", str(tmp_path / "adir")]) == 1
+    assert "is a folder; a file name is expected" in capsys.readouterr().err
+    assert main([*ev, "--plots", str(tmp_path / "afile")]) == 1
+    assert "exists and is not a folder" in capsys.readouterr().err
+    assert main(["model", "--regenerate", "--xml", str(tmp_path / "adir")]) == 1
+    assert "MJCF file does not exist" in capsys.readouterr().err

@@ -17,8 +17,18 @@ def _floats(text: str | None) -> list[float] | None:
     return [float(v) for v in text.replace(",", " ").split()]
 
 
+def _recording_inputs(*groups: list[str] | None) -> list[Path]:
+    from ..atomic import sidecars
+
+    return sidecars([p for g in groups if g for p in g])
+
+
 def cmd_fit(args: argparse.Namespace) -> int:
+    from ..atomic import check_output_dir
     from ._src.fit import fit
+
+    if args.out:  # before minutes of fitting: never over an input (fit.csv's sidecar is fit.json)
+        check_output_dir(args.out, inputs=_recording_inputs(args.recordings), outputs=("fit.json", "fit.md"))
 
     res = fit(
         args.recordings, coefficients=args.coefficients, params=args.params, segment=args.segment or None,
@@ -37,7 +47,11 @@ def cmd_fit(args: argparse.Namespace) -> int:
 
 
 def cmd_diagnose(args: argparse.Namespace) -> int:
+    from ..atomic import check_output_dir
     from ._src.diagnose import diagnose
+
+    check_output_dir(args.out, inputs=_recording_inputs(args.recordings, args.holdout),
+                     outputs=("diagnosis.json", "report.md", "overlay.rrd"))
 
     d = diagnose(
         args.recordings, holdout=args.holdout or None, out_dir=args.out, coefficients=args.coefficients,
@@ -68,7 +82,13 @@ def cmd_diagnose(args: argparse.Namespace) -> int:
 
 
 def cmd_synth(args: argparse.Namespace) -> int:
+    from ..atomic import check_output_dir
     from ._src.synth import synthesize_campaign
+
+    effects_file = [args.effects] if args.effects and Path(args.effects).is_file() else []
+    check_output_dir(args.out, inputs=effects_file)  # the campaign's files never replace the effects file
+    if args.truth_dir:
+        check_output_dir(args.truth_dir, inputs=effects_file)
 
     noise: object = None
     if args.noise:
