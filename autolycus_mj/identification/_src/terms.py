@@ -1,0 +1,448 @@
+"""Beyond the effect library: propose the missing term (issue #9 item 4).
+
+When the diagnosis leaves a significant residual unexplained, this module searches free-form force terms
+``tau[dof] += c * feature(state, thrust)`` (:mod:`autolycus_mj.force_terms`: u|u|, w|w|, u*w, u*q, z, each
+thrust, ... in every measured DOF) *inside the simulation-error fit*:
+
+1. **Screen** (linearised, one batch): the Jacobian of the current model's residuals with respect to every
+   candidate coefficient, each a forward difference of the batched multiple-shooting simulation (the terms run
+   in the compiled kernel). The current fit's own Jacobian is projected out, so a term is credited only with
+   what the refitted coefficients, effects and initial states cannot absorb.
+2. **Sparse selection**: greedy forward selection (orthogonal matching pursuit) on the projected problem, each
+   step taking the term with the largest predicted chi^2 gain in effective units (every (recording, channel)
+   block discounted by the lag-1 autocorrelation of its predicted residual, as the acceptance F-test does),
+   while that gain exceeds ``screen_chi2``; then sequential thresholding: the selected terms are refitted
+   together (linearised) and any whose |coefficient| / standard error is below ``min_t`` is dropped, until none
+   is. (pysindy's STLSQ thresholds raw coefficients of an equation-error regression; here the regression is the
+   linearised simulation error with nuisance parameters projected out, and the threshold is a t-statistic, so it
+   is a few lines of numpy rather than a dependency.)
+3. **Refit** the surviving terms with the model's coefficients, effects and initial states by the same
+   Levenberg-Marquardt as the effects, from the linearised estimate; a term whose 95 % CI includes 0 is dropped
+   and the rest refitted (at most twice).
+4. **Accept** under the effects' own tests (``diagnose._stats`` and the held-out veto): F-test with the
+   per-block effective sample size at ``alpha`` divided by the number of candidates screened over 9 (the
+   library's Bonferroni share), delta BIC > 10, every CI excluding 0, no coefficient at its bound, >= 20 % of
+   the excess misfit and >= 0.01 of the noise variance per residual removed, and (with held-out recordings)
+   the held-out free-run chi^2 improved by >= 2 %.
+
+Accepted terms are reported in words, grouped by feature ("a heave force and a pitch moment growing with u*w
+...: hull lift the model lacks"), each with its coefficient, unit and CI. They are proposals: the final model
+of the diagnosis (``diagnosis.json`` ``model``) does not include them; ``proposed[i]["model_effects"]`` is the
+effects set with them, ready for ``Simulator(effects=Effects.from_dict(...))``.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from ... import force_terms
+from ...effects import TERMS, Effects
+from ...vehicle import Coefficients
+from .common import DOF, STATE_INDEX
+from .fit import summarize
+from .lm import Problem, levenberg_marquardt, run_concurrently, run_one
+from .params import ParamDef, ParamSpace
+
+if TYPE_CHECKING:
+    from .batch import Evaluator
+    from .diagnose import Criteria, _Model
+
+__all__ = ["TermCriteria", "candidate_keys", "describe_terms", "propose_terms"]
+
+# DOF letter -> the DOF name of the channels (common.DOF)
+_DOF_NAME = {"X": "surge", "Y": "sway", "Z": "heave", "K": "roll", "M": "pitch", "N": "yaw"}
+# force of a "typical" term (its coefficient's scale: the coefficient giving this RMS force over the data)
+_TYPICAL_FORCE = {"X": 0.05, "Y": 0.05, "Z": 0.05, "K": 0.005, "M": 0.02, "N": 0.02}
+# terms that are a thesis coefficient or a library effect under another name
+_EQUIVALENT = {
+    "X_u|u|": "the thesis coefficient Xuu", "Y_v|v|": "the thesis coefficient Yvv",
+    "Z_w|w|": "the thesis coefficient Zww", "K_p|p|": "the thesis coefficient Kpp",
+    "M_q|q|": "the thesis coefficient Mqq", "N_r|r|": "the thesis coefficient Nrr",
+    "M_w|w|": "the thesis coefficient Mww", "N_v|v|": "the thesis coefficient Nvv",
+    "X_u": "linear_damping.Xu", "Y_v": "linear_damping.Yv", "Z_w": "linear_damping.Zw",
+    "K_p": "linear_damping.Kp", "M_q": "linear_damping.Mq", "N_r": "linear_damping.Nr",
+    "Z_1": "a buoyancy error (buoyancy_offset), acting at the origin instead of the centre of buoyancy",
+}
+
+
+@dataclass
+class TermCriteria:
+    """Search settings of the term proposal (the acceptance rules are the diagnosis's :class:`Criteria`)."""
+
+    max_terms: int = 4  # at most this many terms added (one per round)
+    screen_chi2: float = 20.0  # a term must be predicted to improve the effective chi^2 by this much
+    screen_fraction: float = 0.05  # ... and by at least this share of the best candidate's prediction
+    max_full_fits: int = 3  # candidates refitted in full per round
+    max_iter: int = 12
+    n_library: int = 9  # the effect library's size (alpha is shared out as alpha * n_library / n_candidates)
+
+
+def candidate_keys(channels: Sequence[str], dofs: Sequence[str] | None = None,
+                   features: Sequence[str] | None = None) -> list[str]:
+    """Term keys in the DOFs that have a measured channel (a force in an unmeasured DOF is not identifiable),
+    restricted to ``dofs`` (DOF names, e.g. the unexplained ones) when given."""
+    measured = {DOF[c] for c in channels}
+    want = measured if dofs is None else measured & set(dofs)
+    feats = list(force_terms.FEATURES) if features is None else list(features)
+    return [f"{d}_{f}" for d in force_terms.DOFS if _DOF_NAME[d] in want for f in feats]
+
+
+def _term_def(key: str, scale: float) -> ParamDef:
+    return ParamDef(f"{TERMS}.{key}", "effect", 0.0, -1e4 * scale, 1e4 * scale, scale, 0.2 * scale, scale, 0.0)
+
+
+def _feature_rms(ev: Evaluator, states: dict[int, np.ndarray | None]) -> np.ndarray:
+    """RMS of every feature over the fitted recordings' simulated states (commanded thrust for the thrusts)."""
+    acc = np.zeros(len(force_terms.FEATURES))
+    n = 0
+    for r, s in states.items():
+        if s is None:
+            continue
+        nu = s[:, 6:12]
+        depth = s[:, STATE_INDEX["z"]]
+        f = force_terms.feature_values(nu, depth, ev.recs[r].cmd)
+        acc += np.sum(f**2, axis=0)
+        n += len(f)
+    return np.sqrt(acc / max(n, 1))
+
+
+def _block_factor(e: np.ndarray) -> float:
+    m = len(e)
+    if m < 4:
+        return 1.0
+    c = e - e.mean()
+    den = float(c @ c)
+    rho = min(max(float(c[1:] @ c[:-1]) / den if den > 0 else 0.0, 0.0), 0.999)
+    return max(1.0 / m, (1 - rho) / (1 + rho))
+
+
+def _effective(problem: Problem, before: np.ndarray, after: np.ndarray, n_free: int) -> tuple[float, float]:
+    """(chi^2 gain, s^2) in effective units, each block discounted by the autocorrelation of ``after``."""
+    d = s1 = ne = 0.0
+    for b in problem.blocks:
+        e0, e1 = before[b.rows], after[b.rows]
+        f = _block_factor(e1)
+        d += f * (float(e0 @ e0) - float(e1 @ e1))
+        s1 += f * float(e1 @ e1)
+        ne += f * len(e1)
+    s2 = s1 / max(ne - n_free, 1.0)
+    return (d / s2 if s2 > 0 else 0.0), s2
+
+
+def _single_gains(problem: Problem, r_start: np.ndarray, r_current: np.ndarray, J_old: np.ndarray,
+                  J_t: np.ndarray, n_free: int) -> tuple[dict[int, float], dict[int, float]]:
+    """Linearised screen of every candidate column of J_t alone (as ``diagnose._screen`` does for an effect):
+    from the residual at the candidate fits' start, a Gauss-Newton step in that term's coefficient together with
+    every parameter of the current fit (their Jacobian from the current fit; projected out, so a term is
+    credited only with what they cannot absorb). Returns the predicted effective chi^2 gain over the current
+    model and the predicted coefficient (normalised) per column."""
+    if J_old.shape[1]:
+        q, sv, _ = np.linalg.svd(J_old, full_matrices=False)
+        q = q[:, sv > 1e-10 * max(float(sv.max(initial=0.0)), 1e-300)]
+        e0 = r_start - q @ (q.T @ r_start)
+        B = J_t - q @ (q.T @ J_t)
+    else:
+        e0, B = r_start.copy(), J_t.copy()
+    raw = np.linalg.norm(J_t, axis=0)
+    norms = np.linalg.norm(B, axis=0)
+    gains: dict[int, float] = {}
+    coefs: dict[int, float] = {}
+    for j in np.flatnonzero((raw > 0) & (norms > 1e-6 * raw)):
+        b = B[:, j]
+        c = -float(e0 @ b) / float(b @ b)
+        gains[int(j)] = _effective(problem, r_current, e0 + c * b, n_free + 1)[0]
+        coefs[int(j)] = c
+    return gains, coefs
+
+
+def _with_terms(model: _Model, keys: Sequence[str], scales: dict[str, float], start: dict[str, float],
+                coefficients: Coefficients | None = None) -> tuple[ParamSpace, Problem, np.ndarray, np.ndarray]:
+    """The model's parameter space and problem with term coefficients appended (starting at ``start``, native
+    units), the fitted coefficients starting at ``coefficients`` (default: the model's values); returns
+    (space, problem, x0, free mask)."""
+    sp0 = model.space
+    defs = list(sp0.defs) + [_term_def(k, scales[k]) for k in keys]
+    sp = ParamSpace(defs, sp0.base_coefficients, sp0.base_effects)
+    pr = copy.copy(model.problem)  # same recordings, blocks, weights and prior rows; a new space
+    pr.space = sp
+    pr.w = model.problem.w.copy()
+    x_old = model.result.x.copy()
+    if coefficients is not None:
+        for i, d in enumerate(sp0.defs):
+            if d.kind == "coef":
+                x_old[i] = np.clip((float(getattr(coefficients, d.name)) - d.start) / d.scale, sp0.lower[i],
+                                   sp0.upper[i])
+    x0 = np.concatenate([x_old, [start.get(k, 0.0) / scales[k] for k in keys]])
+    free = np.concatenate([model.result.free, np.ones(len(keys), dtype=bool)])
+    return sp, pr, x0, free
+
+
+_HINT = {
+    "u*w": "hull lift (and its Munk-type moment) at an angle of attack, which the model lacks",
+    "u*v": "hull lift at a sideslip angle, which the model lacks",
+    "u*q": "lift from pitching at speed (pitch-rate damping growing with speed), which the model lacks",
+    "u*r": "lift from turning at speed (yaw-rate damping growing with speed), which the model lacks",
+    "u|u|": "a force growing with the square of the speed: hull camber, a bent fin or strut",
+    "z": "a force changing with depth (hull compression, water density), not of the library's form",
+    "1": "a constant force or moment: a trim or buoyancy-distribution error, or a bent fin at rest",
+    "T_port": "a force tied to the port thruster: thruster misalignment or thrust-induced flow",
+    "T_stbd": "a force tied to the starboard thruster: thruster misalignment or thrust-induced flow",
+    "T_fore": "a force tied to the fore thruster: thruster misalignment or thrust-induced flow",
+    "T_aft": "a force tied to the aft thruster: thruster misalignment or thrust-induced flow",
+    "v*r": "a sway-yaw coupling the model lacks", "w*q": "a heave-pitch coupling the model lacks",
+}
+
+
+def describe_terms(terms: Sequence[dict[str, Any]]) -> dict[str, str]:
+    """One sentence per accepted term (keyed by term), grouped by feature: 'a heave force and a pitch moment
+    growing with u*w (Z = ..., M = ...): hull lift ... the model lacks'."""
+    by_feat: dict[str, list[dict[str, Any]]] = {}
+    for t in terms:
+        by_feat.setdefault(t["term"].split("_", 1)[1], []).append(t)
+    out: dict[str, str] = {}
+    for feat, group in by_feat.items():
+        what = " and ".join(f"a {force_terms.DOF_WORDS[t['term'].split('_', 1)[0]]}" for t in group)
+        parts = []
+        for t in group:
+            ci = f" ± {t['ci']:.3g}" if t.get("ci") is not None else ""
+            parts.append(f"{t['term'].split('_', 1)[0]} = {t['coefficient']:+.4g}{ci} {t['unit']} x {feat}")
+        hint = _HINT.get(feat, f"a term in {force_terms.FEATURES[feat][1]} the model lacks")
+        sentence = f"{what} growing with {force_terms.FEATURES[feat][1]} ({'; '.join(parts)}, 95 % CI): {hint}"
+        for t in group:
+            eq = _EQUIVALENT.get(t["term"])
+            out[t["term"]] = sentence + (f" (the {t['term']} term is {eq} under another name)" if eq else "")
+    return out
+
+
+def _evaluate(model: _Model, cand: _Model, key: str, alpha: float, criteria: Criteria, veto: bool,
+              h0: float, h1: float) -> dict[str, Any]:
+    """The effects' acceptance tests for one added term (``diagnose._stats``, corrected to k = 1 new parameter:
+    _stats counts every free term of the candidate, including those accepted in earlier rounds)."""
+    import scipy.stats
+
+    from .diagnose import _stats
+
+    st = _stats(model, cand, TERMS, criteria)
+    k_all = max(int(st["k"]), 1)
+    dof2 = max(st["n_effective"] - cand.n_free, 1.0)
+    st["F"] = st["F"] * k_all
+    st["k"] = 1
+    st["p_value"] = float(scipy.stats.f.sf(st["F"], 1, dof2)) if st["delta_chi2_effective"] > 0 else 1.0
+    st["delta_bic"] = st["delta_bic"] + (k_all - 1) * math.log(max(st["n_effective"], 2.0))
+    st["p_threshold"] = alpha
+    st["significant"] = bool(st["p_value"] < alpha and st["delta_bic"] > criteria.min_delta_bic
+                             and st["delta_chi2"] > 0)
+    st["holdout_chi2_before"], st["holdout_chi2_after"] = h0, h1
+    st["holdout_improvement"] = (1 - h1 / h0) if h0 > 0 and math.isfinite(h1) else -math.inf
+    est_all = summarize(cand.problem, cand.result)[0]
+    e = est_all[f"{TERMS}.{key}"]
+    st["coefficient"], st["ci"] = e.value, e.ci
+    excl = bool(e.fitted and math.isfinite(e.ci) and abs(e.value) > e.ci)
+    material = (st["fraction_of_misfit_explained"] >= criteria.min_fraction
+                and st["delta_chi2_noise_units"] >= criteria.min_chi2_per_sample * st["n_residuals"])
+    generalises = st["holdout_improvement"] >= criteria.min_holdout_improvement or not veto
+    reason = None
+    if not st["significant"]:
+        reason = (f"no significant improvement (p = {st['p_value']:.2g}, threshold {alpha:.2g}; "
+                  f"delta BIC {st['delta_bic']:.1f})")
+    elif not excl:
+        reason = "its 95 % CI includes 0"
+    elif e.at_bound:
+        reason = "the coefficient ran to its bound"
+    elif not material:
+        reason = (f"explains only {st['fraction_of_misfit_explained']:.0%} of the remaining misfit "
+                  f"({st['delta_chi2_noise_units'] / st['n_residuals']:.4f} of the noise variance per residual)")
+    elif not generalises:
+        reason = f"does not generalise (held-out free-run chi^2 {-100 * st['holdout_improvement']:+.0f} %)"
+    st["accepted"] = reason is None
+    st["reason"] = reason
+    return st
+
+
+def propose_terms(
+    ev: Evaluator,
+    current: _Model,
+    *,
+    dofs: Sequence[str] | None = None,
+    hold_idx: Sequence[int],
+    windows: dict[int, tuple[float, float]],
+    veto: bool,
+    criteria: Criteria,
+    prior: Coefficients | None = None,
+    term_criteria: TermCriteria | None = None,
+    log: Callable[[str], None] | None = None,
+) -> tuple[list[dict[str, Any]], list[str]]:
+    """Terms outside the effect library that the recordings support (see the module docstring).
+
+    ``current`` is the diagnosis's final model; ``dofs`` the DOFs of its unexplained residuals (default: every
+    measured one); ``hold_idx``/``windows``/``veto`` its held-out set, scoring windows and whether the held-out
+    veto applies; ``prior`` the prior (thesis) coefficients: as for the effects, the candidate fits start from
+    them (plus the effects accepted so far) while the model holds no effect or term yet, not from the baseline's
+    optimum, whose coefficients have absorbed part of the missing force. Returns (proposed entries for
+    diagnosis.json, notes on what was tried and why it failed).
+    """
+    from .diagnose import _holdout_chi2, _stats
+
+    tc = term_criteria or TermCriteria()
+    say = log or (lambda _m: None)
+    if current.result.r is None or current.result.J is None:
+        return [], ["term search not run: the final model has no residual/Jacobian"]
+    channels = sorted({b.channel for b in current.problem.blocks})
+    keys_all = candidate_keys(channels, dofs)
+    states = run_one(ev, current.problem.states_at(current.result.x))
+    rms = _feature_rms(ev, states)
+    feats = list(force_terms.FEATURES)
+    keys = [k for k in keys_all if rms[feats.index(k.split("_", 1)[1])] > 1e-9]
+    if not keys:
+        return [], ["term search: no excited candidate term"]
+    scales = {k: _TYPICAL_FORCE[k[0]] / float(rms[feats.index(k.split("_", 1)[1])]) for k in keys}
+    alpha = criteria.alpha * tc.n_library / max(len(keys), tc.n_library)
+    model = current
+    accepted: list[str] = []
+    rounds: dict[str, dict[str, Any]] = {}
+    notes: list[str] = []
+    for rnd in range(tc.max_terms):
+        cands = [k for k in keys if k not in accepted]
+        if not cands:
+            break
+        # 1. screen: the Jacobian of every candidate coefficient at the fits' start, one batch
+        coef_start = prior if (prior is not None and not model.effects and not accepted) else None
+        sp, pr, x0, _ = _with_terms(model, cands, scales, {}, coef_start)
+        n_old = len(model.space)
+
+        def screen(pr: Problem = pr, x0: np.ndarray = x0, n_old: int = n_old, n_all: int = len(sp)) -> Any:
+            (r,) = yield from pr.residuals_at([x0])
+            if r is None:
+                return None, None
+            J = yield from pr.jacobian(x0, r, np.arange(n_old, n_all))
+            return r, J
+
+        r0, J = run_one(ev, screen())
+        if r0 is None or model.result.J is None:
+            notes.append("term search stopped: the model's simulation failed")
+            break
+        J_old = model.result.J[:, np.flatnonzero(model.result.free)]
+        assert model.result.r is not None
+        gains, coefs = _single_gains(pr, r0, model.result.r, J_old, J[:, n_old:], model.n_free)
+        order = sorted(gains, key=lambda j: -gains[j])
+        top = gains[order[0]] if order else 0.0
+        chosen = [j for j in order if gains[j] > tc.screen_chi2 and gains[j] >= tc.screen_fraction * top]
+        chosen = chosen[: tc.max_full_fits]
+        say(f"term round {rnd + 1}: screen " + ", ".join(f"{cands[j]} {gains[j]:.0f}" for j in order[:6])
+            + f"; full fits {[cands[j] for j in chosen]}")
+        if not chosen:
+            best = f"{cands[order[0]]} ({gains[order[0]]:.1f})" if order else "none"
+            where = sorted({_DOF_NAME[k[0]] for k in cands})
+            notes.append(f"term search round {rnd + 1} ({len(cands)} candidate terms in {where}):"
+                         f" none predicted to improve the effective chi^2 by > {tc.screen_chi2:g}; best {best}")
+            break
+        # 2. refit each chosen term inside the simulation-error fit, all concurrently
+        gens, built = [], []
+        for j in chosen:
+            k = cands[j]
+            sp_c, pr_c, x0_c, free_c = _with_terms(model, [k], scales, {}, coef_start)
+            gens.append(levenberg_marquardt(pr_c, x0_c, free=free_c, max_iter=tc.max_iter, min_sensitivity=0.3))
+            built.append((k, sp_c, pr_c))
+        results = run_concurrently(ev, gens)
+        fits = [(k, type(model)(sp_c, pr_c, res, model.effects + ([TERMS] if TERMS not in model.effects else [])))
+                for (k, sp_c, pr_c), res in zip(built, results, strict=True) if res.success]
+        if not fits:
+            notes.append(f"term search round {rnd + 1}: every refit failed")
+            break
+        hchi = _holdout_chi2(ev, list(hold_idx), [model.coefficients_effects()] +
+                             [f.coefficients_effects() for _, f in fits], windows)
+        evals = {k: _evaluate(model, f, k, alpha, criteria, veto, hchi[0], hchi[1 + i])
+                 for i, (k, f) in enumerate(fits)}
+        for k, st in evals.items():
+            say(f"  {k}: dchi2 {st['delta_chi2']:.0f}, p {st['p_value']:.2g}, dBIC {st['delta_bic']:.0f}, "
+                f"c = {st['coefficient']:.4g} ± {st['ci']:.3g}, fraction {st['fraction_of_misfit_explained']:.2f}, "
+                f"held-out {st['holdout_improvement']:+.3f} -> {'accepted' if st['accepted'] else st['reason']}")
+        ok = sorted((k for k in evals if evals[k]["accepted"]), key=lambda k: -evals[k]["delta_chi2"])
+        if not ok:
+            k = max(evals, key=lambda q: evals[q]["delta_chi2"])
+            notes.append(f"term search round {rnd + 1}: the best refitted term {k} = {evals[k]['coefficient']:.4g} "
+                         f"was not accepted: {evals[k]['reason']}")
+            break
+        best_k = ok[0]
+        fit_of = dict(fits)
+        te = evals[best_k]
+        # alternatives that fit (almost) as well: the recordings cannot tell them apart
+        s2 = fit_of[best_k].ssr / max(fit_of[best_k].problem.n - fit_of[best_k].n_free, 1)
+        scale = te["n_effective"] / fit_of[best_k].problem.n / s2
+        tol = max(criteria.undecided_chi2, criteria.undecided_fraction * te["delta_chi2"] * scale)
+        te["undecided_with"] = [k for k in ok[1:] if (fit_of[k].ssr - fit_of[best_k].ssr) * scale < tol]
+        te["round"] = rnd + 1
+        te["screen"] = {cands[j]: gains[j] for j in order[:8]}
+        rounds[best_k] = te
+        accepted.append(best_k)
+        model = fit_of[best_k]
+    if not accepted:
+        return [], notes
+    # 3. every accepted term again in the final joint fit: drop any whose CI now includes 0 (sequential
+    # thresholding in the full fit), refit once without it
+    est = summarize(model.problem, model.result)[0]
+    weak = [k for k in accepted if not (est[f"{TERMS}.{k}"].fitted and math.isfinite(est[f"{TERMS}.{k}"].ci)
+                                        and abs(est[f"{TERMS}.{k}"].value) > est[f"{TERMS}.{k}"].ci)]
+    if weak:
+        keep = [k for k in accepted if k not in weak]
+        notes.append(f"term search: {weak} dropped: their CIs include 0 once {keep} are fitted with them")
+        if not keep:
+            return [], notes
+        sp_c, pr_c, x0_c, free_c = _with_terms(current, keep, scales, {k: est[f"{TERMS}.{k}"].value for k in keep},
+                                               model.coefficients_effects()[0])
+        res = run_one(ev, levenberg_marquardt(pr_c, x0_c, free=free_c, max_iter=tc.max_iter, min_sensitivity=0.3))
+        if not res.success:
+            notes.append(f"term search: the refit with {keep} failed ({res.message})")
+            return [], notes
+        model = type(current)(sp_c, pr_c, res, current.effects + [TERMS])
+        est = summarize(model.problem, model.result)[0]
+        accepted = keep
+    overall = _stats(current, model, TERMS, criteria)
+    h = _holdout_chi2(ev, list(hold_idx), [current.coefficients_effects(), model.coefficients_effects()], windows)
+    overall["holdout_chi2_before"], overall["holdout_chi2_after"] = h
+    overall["holdout_improvement"] = (1 - h[1] / h[0]) if h[0] > 0 and math.isfinite(h[1]) else -math.inf
+    overall["chi2_per_sample_by_channel"] = _channel_chi2(current, model)
+    overall["candidates_screened"] = len(keys)
+    entries = []
+    for k in accepted:
+        e = est[f"{TERMS}.{k}"]
+        entries.append({"term": k, "dof": _DOF_NAME[k[0]], "coefficient": e.value, "ci": e.ci,
+                        "unit": force_terms.coefficient_unit(k), "feature": k.split("_", 1)[1]})
+    words = describe_terms(entries)
+    _, eff_with = model.coefficients_effects()
+    out = []
+    for ent in entries:
+        out.append({**ent, "evidence": {"added": rounds.get(ent["term"], {}), "all_proposed_terms": overall},
+                    "explanation": words[ent["term"]], "model_effects": eff_with.as_dict()})
+    return out, notes
+
+
+def _channel_chi2(cur: _Model, cand: _Model) -> dict[str, dict[str, float]]:
+    """chi^2 per residual (noise units) of every channel before and after adding the terms."""
+    out: dict[str, dict[str, float]] = {}
+    r0, r1 = cur.result.r, cand.result.r
+    if r0 is None or r1 is None:
+        return out
+    u0, u1 = r0 / cur.problem.w, r1 / cand.problem.w
+    acc: dict[str, list[float]] = {}
+    for b in cand.problem.blocks:
+        a = acc.setdefault(b.channel, [0.0, 0.0, 0.0])
+        a[0] += float(u0[b.rows] @ u0[b.rows])
+        a[1] += float(u1[b.rows] @ u1[b.rows])
+        a[2] += len(u0[b.rows])
+    for c, (a0, a1, n) in acc.items():
+        out[c] = {"before": a0 / max(n, 1), "after": a1 / max(n, 1)}
+    return out
+
+
+def effects_with_terms(effects: Effects, terms: dict[str, float]) -> Effects:
+    """``effects`` with the given force terms added (for simulating a proposal)."""
+    d = effects.as_dict()
+    d[TERMS] = {**d.get(TERMS, {}), **terms}
+    return Effects.from_dict(d)
