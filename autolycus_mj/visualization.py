@@ -549,8 +549,8 @@ def send_recording(
     for c in CHANNELS:
         if c in SERIES and c in rec.channels:
             path, factor, unit = SERIES[c]
-            v = heading if c == "psi" else rec.channels[c]  # heading plotted without 360-degree jumps
-            _send_scalars(stream, path, t, v * factor, f"{c} ({unit})", _SERIES_COLORS.get(c))
+            v = heading if c == "psi" and heading is not None else rec.channels[c]  # no 360-degree jumps
+            _send_scalars(stream, path, t, np.asarray(v * factor), f"{c} ({unit})", _SERIES_COLORS.get(c))
     for k, v in tgt.items():
         path, factor, unit = SERIES[k]
         if k == "heading_cmd" and heading is not None:

@@ -63,7 +63,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     d.add_argument("--effects", help="comma-separated concealed effects to cycle through (default: all and 'none')")
     d.add_argument("--maneuvers", help="comma-separated campaign maneuvers (default: the generator's)")
     d.add_argument("--candidates", help="comma-separated candidate effects for diagnose (default: all)")
-    d.add_argument("--max-effects", type=int, default=3)
+    d.add_argument("--max-effects", type=int, default=3, help="effects each diagnosis names at most (default 3)")
     d.add_argument("--generator", default="auto", choices=("auto", "truth", "synth"),
                    help="random campaigns: autolycus_mj.truth.campaign (independent equations; 'auto' picks it when "
                    "installed) or identification.synthesize_campaign (the model's own; faster to diagnose)")
