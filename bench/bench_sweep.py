@@ -116,7 +116,8 @@ def main() -> None:
                 wall, per = sweep_time(kind, lc.scheduler_address)
                 res[n][kind] = (wall, per)
                 print(f"{n} worker(s) {kind:9s}: {len(per)} tasks in {wall:6.1f} s (per task: median "
-                      f"{statistics.median(per):.2f} s, min {min(per):.2f} s)", flush=True)
+                      f"{statistics.median(per):.2f} s, min {min(per):.2f} s, max {max(per):.2f} s, sum "
+                      f"{sum(per):.1f} s)", flush=True)
             res[n]["overheads"] = overheads(client)
         finally:
             client.close()
@@ -125,11 +126,12 @@ def main() -> None:
     print(f"cluster start-up incl. worker imports: 1 worker {res[1]['startup_s']:.1f} s, "
           f"2 workers {res[2]['startup_s']:.1f} s")
     print(f"{'kind':10s} {'tasks':>5s} {'1 worker s':>11s} {'2 workers s':>12s} {'speed-up':>9s} "
-          f"{'median task s':>14s}")
+          f"{'task-s 1 w':>11s} {'task-s 2 w':>11s}")
     for kind in kinds:
         w1, p1 = res[1][kind]
-        w2, _ = res[2][kind]
-        print(f"{kind:10s} {len(p1):5d} {w1:11.1f} {w2:12.1f} {w1 / w2:9.2f} {statistics.median(p1):14.2f}")
+        w2, p2 = res[2][kind]
+        # task-s: the sum of the tasks' own wall times; 2 workers on a loaded machine stretch every task
+        print(f"{kind:10s} {len(p1):5d} {w1:11.1f} {w2:12.1f} {w1 / w2:9.2f} {sum(p1):11.1f} {sum(p2):11.1f}")
     for n in (1, 2):
         o = res[n]["overheads"]
         print(f"{n} worker(s): trivial task round trip {1e3 * o['per_task_s']:.1f} ms/task (200 tasks), "

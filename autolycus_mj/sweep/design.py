@@ -218,14 +218,16 @@ def design_point(values: Mapping[str, float], coefficients: str = "final") -> De
             else:
                 pos = list(t.position)
                 pos["xyz".index(parts[2])] = float(v)
-                thrusters[t.name] = dataclasses.replace(t, position=tuple(pos))
+                thrusters[t.name] = dataclasses.replace(t, position=(pos[0], pos[1], pos[2]))
         else:  # pragma: no cover - build_tasks checked the keys
             raise KeyError(key)
     if comp_changes:
         with tempfile.TemporaryDirectory(prefix="autolycus-design-") as tmp:
             path = Path(tmp) / "components.csv"
             path.write_text(_modified_components_csv(vehicle.components, comp_changes), encoding="utf-8")
-            mp = mp_mod.compute(path, **settings)
+            mp = mp_mod.compute(path, include_item_8=settings["include_item_8"],
+                                force_even_heel=settings["force_even_heel"],
+                                products_of_inertia=settings["products_of_inertia"])
     else:
         mp = nominal_mp
     # strip theory: the ratio modified / nominal carries the change into the set used

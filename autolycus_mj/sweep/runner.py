@@ -370,16 +370,16 @@ def _run_dask(folder: SweepFolder, todo: Sequence[Task], cluster: str, workers: 
                 if f.status == "finished":
                     try:
                         out = f.result()
-                    except Exception as exc:  # noqa: BLE001 - lost between status and result
-                        finish(folder.write_failure(t, _describe(exc)))
+                    except Exception as lost:  # noqa: BLE001 - lost between status and result
+                        finish(folder.write_failure(t, _describe(lost)))
                     else:
                         finish(folder.write_result(t, out))
                 else:
-                    exc = f.exception() if f.status == "error" else None
+                    err = f.exception() if f.status == "error" else None
                     tb = ""
-                    if exc is not None:
-                        tb = "".join(traceback.format_exception(type(exc), exc, f.traceback()))
-                    finish(folder.write_failure(t, _describe(exc) if exc else f"task {f.status}", tb))
+                    if err is not None:
+                        tb = "".join(traceback.format_exception(type(err), err, f.traceback()))
+                    finish(folder.write_failure(t, _describe(err) if err else f"task {f.status}", tb))
                 f.release()
             try:
                 bar.running = sum(1 for ks in client.processing().values() for k in ks if k in keys)

@@ -65,7 +65,9 @@ def parse_seeds(text: str) -> list[int]:
 
 def _split_top(text: str) -> list[str]:
     """Split at commas outside brackets and quotes."""
-    out, depth, cur, quote = [], 0, [], ""
+    out: list[str] = []
+    cur: list[str] = []
+    depth, quote = 0, ""
     for ch in text:
         if quote:
             quote = "" if ch == quote else quote
