@@ -55,6 +55,8 @@ def format_table(summaries: dict[str, dict[str, Any]], unit: str) -> str:
     cols = [
         ("policy", None),
         (f"RMS err ({unit})", "rms_error"),
+        (f"bound ({unit})", "rms_error_bound"),  # lower bound from the vehicle's limits (bounds.py)
+        (f"excess ({unit})", "excess_over_bound"),
         (f"RMS last 20 s ({unit})", "rms_error_last"),
         ("settling (s)", "settling_time"),
         ("settled", None),

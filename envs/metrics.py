@@ -15,6 +15,11 @@ tracking error (depth: target - z in m; heading: wrap(target - psi) in deg):
 ``rms_speed_error`` RMS of (commanded - u) in m/s
 ``effort``          thrust effort: sum over steps and thrusters of |commanded thrust| x control period, N s
 ``return``          sum of rewards; ``length``: steps; ``terminated``: ended by a termination condition
+``rms_error_bound`` a lower bound on ``rms_error`` from the vehicle's limits (:mod:`autolycus_mj.envs.bounds`:
+                    the most the vehicle can move towards the target by each sample, with this episode's
+                    parameters; under that module's assumptions no controller gets below it); NaN where the
+                    episode has effects the bound does not cover
+``excess_over_bound`` ``rms_error - rms_error_bound``: what a better controller could still gain at most
 ==================  ====================================================================================
 
 :func:`evaluate_policy` runs one episode per seed, all side by side in the batched vector env. Held-out
@@ -29,6 +34,8 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
+
+from .bounds import bounds_from_starts, episode_starts
 
 __all__ = [
     "BANDS",
@@ -57,6 +64,8 @@ METRIC_KEYS: tuple[str, ...] = (
     "return",
     "length",
     "terminated",
+    "rms_error_bound",
+    "excess_over_bound",
 )
 
 
@@ -71,10 +80,11 @@ def episode_metrics(
     dt: float,
     band: float,
     terminated: bool,
+    error_bound: np.ndarray | None = None,
 ) -> dict[str, float]:
     """Metrics of one episode. ``t``, ``error`` (in the reported unit), ``pitch`` (rad), ``speed_error``:
     samples from the reset (t = 0) to the last step, (T + 1,); ``thrust`` (T, 4) N and ``rewards`` (T,) per
-    step."""
+    step; ``error_bound``: a per-sample lower bound on |error| (T + 1,), same unit (None: NaN bound)."""
     t, e = np.asarray(t, float), np.asarray(error, float)
     ae = np.abs(e)
     outside = np.flatnonzero(ae > band)
@@ -87,8 +97,17 @@ def episode_metrics(
     e0 = e[0]
     overshoot = float(max(0.0, np.max(-np.sign(e0) * e))) if e0 != 0 else float(ae.max())
     last = t >= t[-1] - HOLD_WINDOW
+    rms = float(np.sqrt(np.mean(e**2)))
+    bound = math.nan
+    if error_bound is not None:
+        lb = np.asarray(error_bound, float)
+        if lb.shape != e.shape:
+            raise ValueError(f"error_bound has shape {lb.shape}, the error {e.shape}")
+        bound = float(np.sqrt(np.mean(lb**2)))
     return {
-        "rms_error": float(np.sqrt(np.mean(e**2))),
+        "rms_error": rms,
+        "rms_error_bound": bound,
+        "excess_over_bound": rms - bound,
         "rms_error_last": float(np.sqrt(np.mean(e[last] ** 2))),
         "final_abs_error": float(ae[-1]),
         "settling_time": settling,
@@ -173,6 +192,8 @@ def _run_batch(
         dt = float(getattr(inner, "dt", 0.1))
         scale = 180.0 / math.pi if err_key == "heading_error" else 1.0
         obs, info = venv.reset(seed=seeds)
+        axis = {"depth_error": "depth", "heading_error": "heading"}.get(err_key)
+        starts = episode_starts(task, np.arange(n), axis) if task is not None and axis is not None else None
         hist: dict[str, list[np.ndarray]] = {
             "error": [info[err_key] * scale], "pitch": [info["pitch"]],
             "speed_error": [info["target_speed"] - info["speed"]], "eta": [info["eta"]], "nu": [info["nu"]],
@@ -207,12 +228,16 @@ def _run_batch(
         thrust = np.stack(thrust_h)
         rewards = np.stack(rew_h)
         out = []
+        lower = None
+        if starts is not None:
+            lower = bounds_from_starts(starts, np.arange(int(length.max()) + 1) * dt) * scale
         for i in range(n):
             k = int(length[i])
             t = np.arange(k + 1) * dt
             m = episode_metrics(
                 t, h["error"][: k + 1, i], h["pitch"][: k + 1, i], thrust[:k, i], h["speed_error"][: k + 1, i],
                 rewards[:k, i], dt=dt, band=BANDS.get(err_key, DEPTH_BAND), terminated=bool(terminated_any[i]),
+                error_bound=None if lower is None else lower[i, : k + 1],
             )
             m["seed"] = seeds[i]
             m["error_unit"] = UNITS.get(err_key, "")
@@ -225,6 +250,7 @@ def _run_batch(
                     # thrust acting from each sample to the next; the last sample repeats the last command
                     "thrust": np.vstack([thrust[:k, i], thrust[k - 1 : k, i]]) if k else np.zeros((1, 4)),
                     "error": h["error"][: k + 1, i],
+                    "error_bound": np.full(k + 1, np.nan) if lower is None else lower[i, : k + 1],
                     "target_depth": h["target_depth"][: k + 1, i],
                     "target_heading": h["target_heading"][: k + 1, i],
                     "target_speed": h["target_speed"][: k + 1, i],

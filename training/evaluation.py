@@ -31,6 +31,8 @@ __all__ = [
 # (metric key, header, format) for the table; the error unit is filled in per task
 TABLE_COLUMNS: tuple[tuple[str, str, str], ...] = (
     ("rms_error", "RMS error ({u})", "{:.3f}"),
+    ("rms_error_bound", "bound ({u})", "{:.3f}"),  # lower bound from the vehicle's limits (envs/bounds.py)
+    ("excess_over_bound", "excess ({u})", "{:.3f}"),  # RMS error - bound
     ("rms_error_last", "RMS last 20 s ({u})", "{:.3f}"),
     ("settling_time", "settling (s)", "{:.1f}"),
     ("overshoot", "overshoot ({u})", "{:.3f}"),
@@ -109,7 +111,8 @@ def summary_of(eps: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
     s = summarize(eps)
     returns = np.array([e["return"] for e in eps])
     out: dict[str, Any] = {"mean_return": float(returns.mean()), "std_return": float(returns.std())}
-    for k in ("rms_error", "rms_error_last", "settling_time", "overshoot", "rms_pitch", "effort"):
+    for k in ("rms_error", "rms_error_last", "settling_time", "overshoot", "rms_pitch", "effort", "rms_error_bound",
+              "excess_over_bound"):
         out[k] = s[k]["mean"]
     out["settled_fraction"] = s["settled_fraction"]
     out["terminated_fraction"] = s["terminated_fraction"]
