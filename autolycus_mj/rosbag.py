@@ -35,13 +35,14 @@ FLU pitch), ``psi = pi/2 - yaw_ENU`` (unwrapped to a continuous heading). Frames
 ``_ned`` (world) or ``_frd`` (body) are taken as they are; a mapping can say ``world_frame = "ned"`` /
 ``body_frame = "frd"``. ``fields`` entries are taken as SNAME SI values (times ``scale``, plus ``offset``).
 
-**Time and resampling.** Message times are the bag's receive times (``stamp = "bag"``, one clock for every
-topic) or the header stamps (``stamp = "header"``). Every channel is resampled onto one grid: by default the
-thrust-command times (``base = "thrust"``; from the moment every thruster has a command), or a topic's times
-(``base = "/topic"``), or a fixed rate (``rate = 10.0`` Hz). Channels are interpolated linearly
-(``method = "linear"``; angles along the shorter arc) or take the nearest sample (``method = "nearest"``), and
-are NaN where the channel has no sample within ``max_gap`` (s; default three median sample periods of that
-topic) or outside the topic's time span. Thrust commands are held (zero-order hold) until the next command.
+**Time and resampling.** Message times are the bag's receive times (``stamp = "bag"``, one clock for every topic) or
+the header stamps (``stamp = "header"``; messages without a header keep their receive time, and a topic whose times
+fall entirely outside the grid is an error naming both spans, not an empty channel). Every channel is resampled onto
+one grid: by default the thrust-command times (``base = "thrust"``; from the moment every thruster has a command),
+or a topic's times (``base = "/topic"``), or a fixed rate (``rate = 10.0`` Hz). Channels are interpolated linearly
+(``method = "linear"``; angles along the shorter arc) or take the nearest sample (``method = "nearest"``), and are
+NaN where the channel has no sample within ``max_gap`` (s; default three median sample periods of that topic) or
+outside the topic's time span. Thrust commands are held (zero-order hold) until the next command.
 ``t`` starts at 0 at the first grid time.
 
 Mapping file (every key optional)::
@@ -393,11 +394,8 @@ class _Bag:
                 ) from None
             if self.stamp == "header":
                 hdr = getattr(msg, "header", None)
-                if hdr is None:
-                    raise RecordingError(
-                        f"{self.path}: topic {topic!r} ({conn.msgtype}) has no header stamp; use stamp = \"bag\""
-                    )
-                t_bag = int(hdr.stamp.sec) * 1_000_000_000 + int(hdr.stamp.nanosec)
+                if hdr is not None:  # messages without a header (Float64, ...) keep their receive time
+                    t_bag = int(hdr.stamp.sec) * 1_000_000_000 + int(hdr.stamp.nanosec)
             ts.append(int(t_bag))
             msgs.append(msg)
         if not msgs:
@@ -755,6 +753,16 @@ def _read_open(bag: _Bag, mapping: BagMapping) -> _BagData:
         for ch, v in chans.items():
             if ch not in given:
                 given[ch] = (kind, s.t_ns, v, ch in ("phi", "theta", "psi"))
+    g0, g1 = int(grid[0]), int(grid[-1])
+    for ch, (src, t_src, _v, _a) in given.items():  # a source entirely outside the grid: another clock?
+        if t_src[-1] < g0 or t_src[0] > g1:
+            topic = mapping.fields[ch]["topic"] if src == "fields" else sources[src]["topic"]
+            raise RecordingError(
+                f"{path}: topic {topic!r} ({src}, channel {ch}) has messages at {t_src[0] / 1e9:.9g}-"
+                f"{t_src[-1] / 1e9:.9g} s, outside the time grid {g0 / 1e9:.9g}-{g1 / 1e9:.9g} s (base "
+                f"{mapping.base or f'{mapping.rate} Hz'!r}); different clocks? (stamp = {mapping.stamp!r}; "
+                f"with \"header\" the topics without a header keep their receive time)"
+            )
     keep = info.get("channels")
     for ch in CHANNELS:
         if ch not in given:

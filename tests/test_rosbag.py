@@ -88,7 +88,7 @@ class _Bag:
         return self.path
 
 
-def _thrust_topic(bag: _Bag, times, values=(1.0, 2.0, 3.0, 4.0)) -> None:
+def _thrust_topic(bag: _Bag, times, values=(1.0, 1.5, -0.5, 0.25)) -> None:
     for t in times:
         bag.add("/thrusters/command", "std_msgs/msg/Float64MultiArray", t, _thrust_array(values))
 
@@ -120,7 +120,7 @@ def test_frames_by_sign(tmp_path: Path) -> None:
     assert rec["q"][0] == pytest.approx(-0.02)  # FLU +q is nose down, SNAME +q nose up
     assert rec["r"][0] == pytest.approx(-0.2)  # counter-clockwise from above is a turn to port: r < 0
     assert list(rec.t) == [0.0, 1.0]
-    assert rec.thrust[0].tolist() == [1.0, 2.0, 3.0, 4.0]
+    assert rec.thrust[0].tolist() == [1.0, 1.5, -0.5, 0.25]
 
 
 def test_roll_and_yaw_signs() -> None:
@@ -175,13 +175,13 @@ def test_sensors_at_different_rates(tmp_path: Path) -> None:
         bag.add("/dvl/twist", "geometry_msgs/msg/TwistStamped", t, tw)
     for k in range(50):  # 10 Hz commands, 0.05-4.95 s
         t = 0.05 + k * 0.1
-        for name, val in (("port", 1.0), ("stbd", 1.5), ("fore", 0.2 * k), ("aft", -0.5)):
+        for name, val in (("port", 1.0), ("stbd", 1.5), ("fore", 0.02 * k), ("aft", -0.5)):
             bag.add(f"/thrusters/{name}", "std_msgs/msg/Float64", t, T["std_msgs/msg/Float64"](data=val))
     rec = read_recording(bag.write())
     assert len(rec) == 50
     np.testing.assert_allclose(rec.t, np.arange(50) * 0.1, atol=1e-12)  # t = 0 at the first command
     assert rec["T_port"][0] == 1.0 and rec["T_stbd"][3] == 1.5 and rec["T_aft"][7] == -0.5
-    assert rec["T_fore"][10] == pytest.approx(2.0)
+    assert rec["T_fore"][10] == pytest.approx(0.2)
     tab = rec.t + 0.05  # bag time of each grid point
     np.testing.assert_allclose(rec["psi"], 0.1 * tab, atol=1e-9)  # imu, linear between 20 Hz samples
     np.testing.assert_allclose(rec["r"], 0.1, atol=1e-12)  # FLU yaw rate -0.1 -> SNAME +0.1 (to starboard)
@@ -222,7 +222,7 @@ def test_mapping_file_topics_and_fields(tmp_path: Path) -> None:
         t = k * 0.1
         bag.add("/nav/odom", "nav_msgs/msg/Odometry", t, _odom(t, pos=(0, 0, -1.0)))
         bag.add("/sim/odom", "nav_msgs/msg/Odometry", t, _odom(t, pos=(0, 0, -9.0)))
-        bag.add("/cmd", "std_msgs/msg/Float64MultiArray", t, _thrust_array([4.0, 3.0, 2.0, 1.0, 99.0]))
+        bag.add("/cmd", "std_msgs/msg/Float64MultiArray", t, _thrust_array([0.4, 0.3, 0.2, 0.1, 99.0]))
         bag.add("/depth_m", "std_msgs/msg/Float64", t, T["std_msgs/msg/Float64"](data=1.25))
     path = bag.write()
     with pytest.raises(RecordingError, match=r"several odometry topics \['/nav/odom', '/sim/odom'\]"):
@@ -235,7 +235,7 @@ def test_mapping_file_topics_and_fields(tmp_path: Path) -> None:
         '[fields]\nz = { topic = "/depth_m", field = "data", offset = 0.5 }\n'
     )
     rec = read_bag(path, mp)
-    assert rec.thrust[0].tolist() == [-1.0, -2.0, -3.0, -4.0]
+    assert rec.thrust[0].tolist() == [-0.1, -0.2, -0.3, -0.4]
     assert rec["z"][0] == pytest.approx(1.75)  # fields win over odometry
     assert rec["x"][0] == pytest.approx(0.0) and "psi" not in rec.channels  # only x y z taken from odometry
     # a mapping beside the bag is used by every command (read_recording)
@@ -298,7 +298,7 @@ def test_thrust_in_bag_validated_like_csv(tmp_path: Path) -> None:
     for t in (0.0, 1.0):
         bag.add("/odom", "nav_msgs/msg/Odometry", t, _odom(t))
     _thrust_topic(bag, (0.0, 1.0), values=(175.0, 175.0, 0.0, 0.0))
-    with pytest.raises(RecordingError, match="column 'T_port', row 2: thrust 175.0 N is implausible"):
+    with pytest.raises(RecordingError, match=r"column 'T_port', row 2: thrust 175(\.0)? N (exceeds|is implausible)"):
         read_recording(bag.write())
 
 
@@ -366,3 +366,21 @@ def test_convert_errors(tmp_path: Path, capsys) -> None:
     assert "unknown output format '.txt'" in capsys.readouterr().err
     assert main(["convert", str(src), str(tmp_path / "b.csv"), "--mapping", "m.toml"]) == 1
     assert "only a ROS 2 bag input uses a mapping" in capsys.readouterr().err
+
+
+def test_header_stamps_and_clock_mismatch(tmp_path: Path) -> None:
+    """stamp = "header" uses header times; a topic on another clock is an error, not an empty channel."""
+    bag = _Bag(tmp_path / "clocks")
+    for k in range(11):
+        t = k * 0.1
+        m = _odom(t, pos=(0, 0, -t))
+        m.header.stamp = _stamp(1000.0 + t)  # a sensor clock 1000 s ahead of the recorder
+        bag.add("/odom", "nav_msgs/msg/Odometry", t, m)
+    _thrust_topic(bag, np.round(np.arange(11) * 0.1, 9))
+    path = bag.write()
+    assert read_recording(path)["z"][5] == pytest.approx(0.5)  # receive times: one clock
+    mp = tmp_path / "m.toml"
+    mp.write_text('[time]\nstamp = "header"\n')
+    with pytest.raises(RecordingError, match=r"topic '/odom' \(odometry, channel .*\) has messages at 1000-1001 s, "
+                       r"outside the time grid 0-1 s"):
+        read_bag(path, mp)
