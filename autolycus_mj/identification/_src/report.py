@@ -47,7 +47,9 @@ def _plot_runs(ev: Any, idx: list[int], before: dict, after: dict, path: Path, t
                 continue
             k = STATE_INDEX[c]
             sc = display_scale(c)
-            y = p.y[:, k]
+            y = p.y[:, k].copy()
+            if c == "psi" and np.isfinite(y).sum() > 1:  # heading without 360-degree jumps
+                y[np.isfinite(y)] = np.unwrap(y[np.isfinite(y)])
             ax.plot(p.t, y * sc, ".", ms=1.5, color="0.5", label="measured")
             for st, col, lab in ((before, "tab:red", "before"), (after, "tab:blue", "after")):
                 s = st.get(i)
