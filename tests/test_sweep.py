@@ -133,13 +133,18 @@ def _square_tasks(tmp_path):
     return [Task(f"t{x}", f"{__name__}:square", {"x": x, "flag": str(tmp_path / "flag")}) for x in range(5)]
 
 
-def test_folder_records_failures_and_resumes(tmp_path):
+def test_folder_records_failures_and_resumes(tmp_path, capsys):
     out = tmp_path / "sweep"
     tasks = _square_tasks(tmp_path)
     folder = SweepFolder(out)
     kept = folder.prepare("test", {}, tasks, resume=False)
-    recs = run_tasks(folder, tasks, kept, cluster="serial", progress=False)
+    recs = run_tasks(folder, tasks, kept, cluster="serial", label="test")
     assert [r["status"] for r in recs] == ["ok", "ok", "ok", "failed", "ok"]
+    err = capsys.readouterr().err  # the progress line (not a tty: one line per change of the counts)
+    assert "[sweep test] 0/5 done, 0 running, 0 failed" in err and "ETA ?" in err
+    assert "[sweep test] 2/5 done, 1 running, 0 failed" in err
+    assert err.strip().splitlines()[-1].startswith("[sweep test] 4/5 done, 0 running, 1 failed")
+    assert "ETA 0 s" in err.strip().splitlines()[-1]
     assert "x = 3 fails" in recs[3]["error"]
     assert (out / "runs" / "t2" / "out" / "y.txt").read_text() == "4"
     # the folder is checked before any work: not empty without --resume, other tasks with it
@@ -157,8 +162,9 @@ def test_folder_records_failures_and_resumes(tmp_path):
     before = {t.id: folder.record_path(t.id).stat().st_mtime_ns for t in tasks}
     kept = folder.prepare("test", {}, tasks, resume=True)
     assert sorted(kept) == ["t0", "t1", "t2", "t4"]
-    recs = run_tasks(folder, tasks, kept, cluster="serial", progress=False)
+    recs = run_tasks(folder, tasks, kept, cluster="serial", label="test")
     assert [r["result"]["y"] for r in recs] == [0, 1, 4, 9, 16]
+    assert "5/5 done (4 kept from before), 0 running, 0 failed" in capsys.readouterr().err
     assert all(folder.record_path(t).stat().st_mtime_ns == before[t] for t in kept)
 
 

@@ -3,10 +3,10 @@
 Each task resolves its configuration (``training.config.resolve_config`` with the grid point's overrides),
 calls ``training.train.train`` into a folder local to its worker and returns that run folder's files; the
 client writes them to ``OUT/runs/ID/`` before the task's record. The held-out metrics are the run's final
-periodic evaluation (validation seeds ``EVAL_SEED_BASE + k``, never used in training): when the configuration
-evaluates less often than once per run (``eval_freq`` 0 or above the timesteps) the sweep sets ``eval_freq`` to
-the run's timesteps, so every run ends with one held-out evaluation. ``OUT/best/`` is a copy of the run folder
-of the best configuration's best seed (the format ``train`` writes, loadable by ``load_policy``).
+evaluation (validation seeds ``EVAL_SEED_BASE + k``, never used in training): when the configuration evaluates
+less often than once per run (``eval_freq`` 0 or above the run's steps) the sweep sets ``eval_freq`` just above
+the run's steps, so ``train`` evaluates the final model once, after its last update. ``OUT/best/`` is a copy of
+the run folder of the best configuration's best seed (the format ``train`` writes, loadable by ``load_policy``).
 """
 
 from __future__ import annotations
@@ -157,8 +157,11 @@ def build_tasks(env_id: str, seeds: Sequence[int], grid: Mapping[str, Sequence[A
         for seed in seeds:
             ov = {**overrides, "seed": int(seed)}
             cfg = resolve_config(env_id, None, ov, check_env=False)  # raises ConfigError naming key and value
-            if cfg.eval_freq == 0 or cfg.eval_freq > cfg.total_timesteps:
-                ov["eval_freq"] = cfg.total_timesteps
+            steps = -(-cfg.total_timesteps // cfg.rollout_size) * cfg.rollout_size  # PPO runs whole rollouts
+            if cfg.eval_freq == 0 or cfg.eval_freq > steps:
+                # never during training, but > 0: train() then evaluates the final model once, after its last
+                # update (an evaluation at the last step would run before that update)
+                ov["eval_freq"] = steps + 1
             tasks.append(Task(f"c{ci:02d}-s{seed}", "autolycus_mj.sweep.train:run_task",
                               {"env_id": env_id, "config_index": ci, "point": dict(point), "seed": int(seed),
                                "overrides": ov}))
