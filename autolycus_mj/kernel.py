@@ -35,6 +35,7 @@ import subprocess
 import sys
 import tempfile
 from pathlib import Path
+from typing import Any
 
 import mujoco
 import numpy as np
@@ -365,7 +366,7 @@ def _libmujoco() -> ctypes.CDLL:
 
 MUJOCO_LOGGER = logging.getLogger("autolycus_mj.mujoco")
 _WarningFn = ctypes.CFUNCTYPE(None, ctypes.c_char_p)
-_warning_cb: ctypes._CFuncPtr | None = None  # kept alive while installed
+_warning_cb: Any = None  # the ctypes callback, kept alive while installed
 _warning_cb_addr: int | None = None
 
 

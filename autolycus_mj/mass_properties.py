@@ -368,7 +368,7 @@ def mass_settings(vehicle_toml: str | os.PathLike[str]) -> tuple[Path, dict[str,
     :func:`autolycus_mj.vehicle.load_vehicle`, the one reader of vehicle files)."""
     from .vehicle import load_vehicle
 
-    vehicle = load_vehicle(vehicle_toml)
+    vehicle = load_vehicle(Path(vehicle_toml))
     settings: dict[str, bool] = {}
     for key, default in (
         ("include_item_8", True),

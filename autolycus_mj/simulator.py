@@ -53,6 +53,7 @@ _BAD_WARNINGS = (
     (int(mujoco.mjtWarning.mjWARN_BADQVEL), "velocity", 6),
     (int(mujoco.mjtWarning.mjWARN_BADQPOS), "position", 7),
 )
+_I0, _I1, _I2 = (b[0] for b in _BAD_WARNINGS)
 
 
 class SimulationDiverged(RuntimeError):
@@ -140,6 +141,8 @@ class Simulator:
         self.data = mujoco.MjData(self.model)
         self.n = n
         self._warned = 0  # bad-state warnings already reported (a raise sets it, so each is reported once)
+        self._wdata: mujoco.MjData | None = self.data
+        self._wnumber = self.data.warning.number  # live view of MjData.warning[:].number
         bodies = vehicle_bodies(self.model)
         if len(bodies) != n or self.model.nq != 7 * n or self.model.nv != 6 * n:
             raise ValueError("model must hold exactly one free joint per vehicle")
@@ -154,6 +157,7 @@ class Simulator:
         self._opt = self.model.opt
         self.set_parameters(coefficients=coefficients, effects=effects, ballast=ballast)
         self._max_thrust = self.vehicle.max_thrust.astype(float)
+        self._cmd_limit = self._max_thrust * (1.0 + THRUST_TOLERANCE)
         self.command = np.zeros((n, len(self.vehicle.thrusters)))
         self.thrust = np.zeros_like(self.command)
         self.nu_dot = np.zeros((n, 6))
@@ -347,17 +351,16 @@ class Simulator:
         """Commanded thrust in N, (4,) or (n, 4) in the order port, stbd, fore, aft."""
         cmd = np.asarray(thrust, dtype=float)
         cmd = np.broadcast_to(cmd, self.command.shape)
+        if (np.abs(cmd) <= self._cmd_limit).all():  # one pass: False for NaN too
+            self.command = cmd.copy()
+            return
         if not np.all(np.isfinite(cmd)):
             raise ValueError(f"thrust command must be finite, got {cmd}")
-        lim = self._max_thrust * (1.0 + THRUST_TOLERANCE)
-        over = np.abs(cmd) > lim
-        if over.any():
-            i, j = np.argwhere(over)[0]
-            raise ValueError(
-                f"thrust command {float(cmd[i, j])!r} N for thruster {self.vehicle.thrusters[j].name} (vehicle {i}) "
-                f"exceeds the vehicle file's max_thrust {self._max_thrust[j]:g} N (+{THRUST_TOLERANCE:.0%})"
-            )
-        self.command = cmd.copy()
+        i, j = np.argwhere(np.abs(cmd) > self._cmd_limit)[0]
+        raise ValueError(
+            f"thrust command {float(cmd[i, j])!r} N for thruster {self.vehicle.thrusters[j].name} (vehicle {i}) "
+            f"exceeds the vehicle file's max_thrust {self._max_thrust[j]:g} N (+{THRUST_TOLERANCE:.0%})"
+        )
 
     # ---------------------------------------------------------------- dynamics
     def forces(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -393,6 +396,7 @@ class Simulator:
             return
         if runner.data is not self.data or runner.model is not self.model:  # replaced: bind the kernel anew
             self._no_autoreset()
+            self._wdata, self._wnumber = self.data, self.data.warning.number
             self._runner = runner = kernel.Runner(self.model, self.data, self.n, _RUNAWAY_SPEED)
             self._native_ready = False
             self._opt = self.model.opt
@@ -415,6 +419,7 @@ class Simulator:
                 self.nu_dot = runner.nudot.copy()
             return
         np.copyto(runner.thrust, self.thruster_state.thrust)
+        wn = self._wnumber
         done = 0
         try:
             while done < nsteps:
@@ -424,7 +429,8 @@ class Simulator:
                         done += k
                         if runner.ctx.bad >= 0:
                             self._check()
-                        self._check_warnings()
+                        if wn[_I0] or wn[_I1] or wn[_I2]:  # MuJoCo counted a bad qacc/qvel/qpos
+                            self._check_warnings()
                         continue
                     if k == -1:
                         raise RuntimeError("fluid kernel: parameter size mismatch")
@@ -434,7 +440,8 @@ class Simulator:
                 done += 1
                 if runner.check() >= 0:
                     self._check()
-            self._check_warnings()
+            if wn[_I0] or wn[_I1] or wn[_I2]:
+                self._check_warnings()
         finally:
             self.thrust = runner.thrust.copy()
             self.thruster_state.thrust = self.thrust
@@ -446,10 +453,13 @@ class Simulator:
 
     def _check_warnings(self) -> None:
         """Raise :class:`SimulationDiverged` if MuJoCo counted a new bad qacc, qvel or qpos warning."""
-        w = self.data.warning
-        total = sum(int(w[i].number) for i, _, _ in _BAD_WARNINGS)
+        if self._wdata is not self.data:  # a live view of MjData.warning[:].number (2 us instead of 20)
+            self._wdata, self._wnumber = self.data, self.data.warning.number
+        num = self._wnumber
+        total = int(num[_I0]) + int(num[_I1]) + int(num[_I2])
         if total <= self._warned:
             return
+        w = self.data.warning
         self._warned = total  # report each once: a caller that repairs the state (the envs) may go on
         i, what, per = next(b for b in _BAD_WARNINGS if w[b[0]].number)
         bad = min(int(w[i].lastinfo) // per, self.n - 1)
