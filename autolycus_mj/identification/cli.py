@@ -127,7 +127,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser("diagnose", help="find the physics the model lacks, add it, refit, score held out",
                               description="Baseline fit, mismatch location, candidate effects (F-test/BIC), "
                               "greedy selection, undecided and unexplained residuals; writes diagnosis.json, "
-                              "report.md with PNGs and overlay.rrd.")
+                              "report.md with PNGs, report.html (one self-contained file) and overlay.rrd.")
     p.add_argument("recordings", nargs="+",
                    help="recordings to fit: CSV/Parquet (+ NAME.json sidecar) or ROS 2 bags (.mcap, .db3, bag dir)")
     p.add_argument("--holdout", nargs="+", default=None,
