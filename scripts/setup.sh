@@ -21,8 +21,9 @@ python -m pip install --quiet -e ".[rl,test,sweep,shots]"
 if ! command -v chromium >/dev/null 2>&1; then
     if command -v apt-get >/dev/null 2>&1 && [ "$(id -u)" = 0 ]; then
         step "installing Chromium (apt-get install -y chromium) for the browser tests and screenshots"
-        { apt-get install -y chromium >/dev/null 2>&1 || { apt-get update >/dev/null 2>&1 && \
-            apt-get install -y chromium >/dev/null 2>&1; }; } || step "Chromium not installed: browser tests skip"
+        { timeout 900 apt-get install -y chromium >/dev/null 2>&1 || { timeout 300 apt-get update >/dev/null 2>&1 \
+            && timeout 900 apt-get install -y chromium >/dev/null 2>&1; }; } \
+            || step "Chromium not installed: the browser tests will be skipped"
     else
         step "Chromium not found (apt-get install -y chromium as root): the browser tests will be skipped"
     fi
