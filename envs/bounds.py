@@ -37,7 +37,15 @@ Assumptions (outside them it is not a bound, and the functions say so where they
    The bound ignores the pitch moment of the vertical thrusters, so it is not quite tight: a level-holding
    bang-bang heave controller stays within about 7 % of it during the transit (at zero moment it can use
    0.75 + 0.48 of the 0.75 + 0.60 N down).
-2. Heading: no sway (v = 0: the Munk moment -(Yvd - Xud) u v and Nvv v|v| vanish) and level (dpsi/dt = r).
+2. Heading: level (dpsi/dt = r, no roll or pitch coupling). Sway is not assumed away: a turning vehicle
+   drifts sideways and the Munk moment (Xud - Yvd) u v, the Nvv v|v| damping and the Yrd / m x_G couplings
+   add yaw moment (measured: without them a bang-bang turn beats a sway-free bound by 9 deg). They are bounded
+   by ``N_x = |Xud - Yvd| U V + |Nvv| V^2 + (|Yrd| + |m x_G|) U R + |Yrd + m x_G| A_v`` with U, V, R the top
+   surge, sway and yaw speeds and A_v the top sway acceleration, found as the fixed point of the three speed
+   balances (surge: full horizontal thrust + (m + |Yvd|) V R + (|Yrd| + |m x_G|) R^2 against Xuu; sway:
+   (m - Xud) U R + |Yrd + m x_G| A_r against Yvv; yaw: thrust + N_x against Nrr; each speed also at least its
+   start value) and added to the yaw moment both ways. This makes the heading bound looser than the depth
+   one.
 3. The effects are at most ``thrust_gain`` (domain randomisation), ``thruster_lag``, ``thruster_deadtime``
    and ``linear_damping`` (these only slow the vehicle, so the bound stays one). Any other effect (currents,
    depth-dependent buoyancy, a CG offset, free force terms) makes :func:`episode_error_bounds` return NaN for
@@ -163,6 +171,37 @@ def _limit_force(row: np.ndarray, gain: np.ndarray, fwd: np.ndarray, rev: np.nda
     return float(pos.sum()), float(neg.sum())
 
 
+def _sway_yaw_allowance(task: Any, i: int, n_thrust: float) -> float | None:
+    """The extra yaw moment sway coupling can add (assumption 2), or None if the speed balances diverge."""
+    c, m_rb = task.coefficients[i], task._m_rb
+    m, mxg = float(m_rb[0, 0]), abs(float(m_rb[5, 1]))
+    eff = task.effects[i]
+    g = eff.params("thrust_gain")
+    gain = np.array([g["gain_port"], g["gain_stbd"], g["gain_fore"], g["gain_aft"]], float)
+    x_thr = max(_limit_force(task.vehicle.thrust_matrix()[0], gain, np.asarray(task.thrust_forward, float),
+                             np.asarray(task.thrust_reverse, float)))
+    u0, v0, r0 = (abs(float(task.nu[i][k])) for k in (0, 1, 5))
+    xuu, yvv, nrr = -c.Xuu, -c.Yvv, -c.Nrr
+    yrd = abs(c.Yrd) + mxg
+    i_z, m_v = float(m_rb[5, 5] - c.Nrd), m - c.Yvd
+    u, v, r, n_x = max(u0, math.sqrt(x_thr / xuu)), v0, max(r0, math.sqrt(n_thrust / nrr)), 0.0
+    for _ in range(200):
+        a_r = (n_thrust + n_x + nrr * r * r) / i_z
+        f_v = (m - c.Xud) * u * r + yrd * a_r
+        a_v = (f_v + yvv * v * v) / m_v
+        n_new = abs(c.Xud - c.Yvd) * u * v + abs(c.Nvv) * v * v + yrd * u * r + yrd * a_v
+        u_new = max(u0, math.sqrt((x_thr + (m + abs(c.Yvd)) * v * r + yrd * r * r) / xuu))
+        v_new = max(v0, math.sqrt(f_v / yvv))
+        r_new = max(r0, math.sqrt((n_thrust + n_new) / nrr))
+        done = abs(n_new - n_x) < 1e-9 and abs(u_new - u) < 1e-9 and abs(v_new - v) < 1e-9 and abs(r_new - r) < 1e-9
+        u, v, r, n_x = u_new, v_new, r_new, n_new
+        if not all(map(math.isfinite, (u, v, r, n_x))) or n_x > 1e3:
+            return None
+        if done:
+            return n_x
+    return None
+
+
 def axis_limits(task: Any, i: int, axis: str) -> AxisLimits | None:
     """The :class:`AxisLimits` of vehicle ``i`` of a :class:`~autolycus_mj.envs.base.TaskCore` ("depth" or
     "heading") with its current (episode) parameters, or None if an effect outside
@@ -182,7 +221,10 @@ def axis_limits(task: Any, i: int, axis: str) -> AxisLimits | None:
         return AxisLimits(float(m_rb[2, 2] - c.Zwd), float(-c.Zww), float(-getattr(c, "Zw", 0.0)), fp + wb, fn - wb)
     if axis == "heading":
         fp, fn = _limit_force(b[5], gain, fwd, rev)
-        return AxisLimits(float(m_rb[5, 5] - c.Nrd), float(-c.Nrr), float(-getattr(c, "Nr", 0.0)), fp, fn)
+        n_x = _sway_yaw_allowance(task, i, max(fp, fn))
+        if n_x is None:
+            return None
+        return AxisLimits(float(m_rb[5, 5] - c.Nrd), float(-c.Nrr), float(-getattr(c, "Nr", 0.0)), fp + n_x, fn + n_x)
     raise ValueError(f"axis must be 'depth' or 'heading', got {axis!r}")
 
 

@@ -65,6 +65,7 @@ def format_table(summaries: dict[str, dict[str, Any]], unit: str) -> str:
         ("effort (N s)", "effort"),
         ("return", "return"),
         ("terminated", None),
+        ("bounded", None),  # episodes behind the bound / excess means
     ]
     rows = []
     for name, s in summaries.items():
@@ -76,6 +77,8 @@ def format_table(summaries: dict[str, dict[str, Any]], unit: str) -> str:
                 row.append(f"{100 * s['settled_fraction']:.0f} %")
             elif title == "terminated":
                 row.append(f"{100 * s['terminated_fraction']:.0f} %")
+            elif title == "bounded":
+                row.append(f"{100 * s.get('bounded_fraction', 0.0):.0f} %")
             else:
                 assert key is not None
                 row.append(_fmt(s[key]["mean"], s[key]["std"]))

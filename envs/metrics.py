@@ -20,6 +20,8 @@ tracking error (depth: target - z in m; heading: wrap(target - psi) in deg):
                     parameters; under that module's assumptions no controller gets below it); NaN where the
                     episode has effects the bound does not cover
 ``excess_over_bound`` ``rms_error - rms_error_bound``: what a better controller could still gain at most
+                    (:func:`summarize` averages both over the episodes with a bound: ``bounded_fraction``;
+                    depth: all, heading: those whose sway/yaw speed balance closes, see bounds.py)
 ==================  ====================================================================================
 
 :func:`evaluate_policy` runs one episode per seed, all side by side in the batched vector env. Held-out
@@ -135,6 +137,9 @@ def summarize(episodes: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
         }
     out["settled_fraction"] = float(np.mean([np.isfinite(ep["settling_time"]) for ep in episodes]))
     out["terminated_fraction"] = float(np.mean([bool(ep["terminated"]) for ep in episodes]))
+    # episodes with a finite error bound: rms_error_bound and excess_over_bound are means over these only
+    out["bounded_fraction"] = float(np.mean([math.isfinite(float(ep.get("rms_error_bound", math.nan)))
+                                             for ep in episodes]))
     out["error_unit"] = episodes[0].get("error_unit", "")
     return out
 

@@ -143,3 +143,32 @@ def test_evaluation_reports_the_bound_and_the_excess():
     eps2 = evaluate_policy(env_id, get_policy("pid", env_id), episodes=1, record=0,
                            env_kwargs={"effects": {"buoyancy_depth": {"dB_dz": 0.1, "z0": 2.0}}})
     assert math.isnan(eps2[0]["rms_error_bound"]) and math.isnan(eps2[0]["excess_over_bound"])
+
+
+def test_no_controller_beats_the_heading_bound():
+    """Heading: PID and a bang-bang turn (full differential thrust towards the target, the short way) on
+    randomised v1 episodes; the bound includes the sway-coupled yaw moment (a sway-free one is beaten by 9 deg)."""
+    env_id, n = "Autolycus-Heading-v1", 8
+    venv = gym.make_vec(env_id, num_envs=n, randomize=True)
+    for name in ("pid", "bang-bang"):
+        obs, info = venv.reset(seed=list(range(6000, 6000 + n)))
+        lb = episode_error_bounds(venv.unwrapped.task, np.arange(n), TIMES, "heading")
+        assert np.isfinite(lb[:, 0]).sum() >= 3  # most episodes have a bound (NaN where the balance diverges)
+        pid = get_policy("pid", env_id)
+        errs = [np.abs(info["heading_error"])]
+        for _ in range(600):
+            if name == "pid":
+                a, _ = pid.predict(obs)
+            else:
+                e = info["heading_error"]
+                a = np.zeros((n, 4), dtype=np.float32)
+                a[:, 0], a[:, 1] = np.sign(e), -np.sign(e)
+            obs, _, term, _, info = venv.step(a)
+            errs.append(np.abs(info["heading_error"]))
+        err = np.array(errs).T
+        ok = np.isfinite(lb[:, 0])
+        assert np.all(err[ok] >= lb[ok] - 1e-6), (name, float(np.max(lb[ok] - err[ok])))
+    venv.close()
+    eps = evaluate_policy(env_id, get_policy("pid", env_id), episodes=2, record=0, env_kwargs={"randomize": True})
+    s = summarize(eps)
+    assert 0.0 <= s["bounded_fraction"] <= 1.0

@@ -171,7 +171,7 @@ def format_table(results: Mapping[str, Any]) -> str:
     """A fixed-width table: one row per policy, mean +- std of each metric over the episodes."""
     pols = results["policies"]
     unit = next(iter(pols.values()))["summary"].get("error_unit", "") if pols else ""
-    headers = ["policy", *[h.format(u=unit) for _, h, _ in TABLE_COLUMNS], "settled", "terminated"]
+    headers = ["policy", *[h.format(u=unit) for _, h, _ in TABLE_COLUMNS], "settled", "terminated", "bounded"]
     rows = []
     for name, r in pols.items():
         s = r["summary"]
@@ -179,7 +179,8 @@ def format_table(results: Mapping[str, Any]) -> str:
         for key, _, fmt in TABLE_COLUMNS:
             m, sd = s[key]["mean"], s[key]["std"]
             cells.append("n/a" if not math.isfinite(m) else f"{fmt.format(m)} +- {fmt.format(sd)}")
-        cells += [f"{100 * s['settled_fraction']:.0f} %", f"{100 * s['terminated_fraction']:.0f} %"]
+        cells += [f"{100 * s['settled_fraction']:.0f} %", f"{100 * s['terminated_fraction']:.0f} %",
+                  f"{100 * s.get('bounded_fraction', 0.0):.0f} %"]  # episodes behind the bound/excess means
         rows.append(cells)
     widths = [max(len(h), *(len(r[i]) for r in rows)) for i, h in enumerate(headers)]
 
