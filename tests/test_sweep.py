@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import json
 import os
-import shutil
 import signal
 import subprocess
 import sys
@@ -74,6 +73,27 @@ def test_design_keys_checked():
         design_mod.build_tasks({"ballast": [0.0]}, ["loop"])
     with pytest.raises(KeyError, match="unknown key"):
         design_mod.build_tasks({"colour": [0.0]}, ["surge"])
+
+
+def test_random_campaigns_drawn_on_the_client(tmp_path):
+    from autolycus_mj.sweep import diagnosis
+
+    a = diagnosis.build_random_tasks(4, 7, generator="synth")
+    assert [t.payload for t in a] == [t.payload for t in diagnosis.build_random_tasks(4, 7, generator="synth")]
+    assert [t.payload["effect"] for t in a] == list(diagnosis.RANGES)[:4]
+    lo, hi = diagnosis.RANGES["buoyancy_offset"]["dB"]
+    assert lo <= a[1].payload["parameters"]["dB"] <= hi
+    with pytest.raises(KeyError, match="unknown effect 'buoyancy'"):
+        diagnosis.build_random_tasks(1, 0, candidates=["buoyancy"], generator="synth")
+    with pytest.raises(KeyError, match="'powered_descent' for the synth generator"):
+        diagnosis.build_random_tasks(1, 0, maneuvers=["powered_descent"], generator="synth")
+    pytest.importorskip("autolycus_mj.truth")
+    t = diagnosis.build_random_tasks(1, 3, effects=["thruster_lag"], maneuvers=["powered_descent"])[0]
+    assert t.payload["generator"] == "truth"  # the independent generator, by default when installed
+    recs, hold, gen = diagnosis._make_campaign(t.payload, tmp_path / "c")
+    assert gen == "autolycus_mj.truth.campaign" and [p.name for p in recs] == ["powered_descent.csv"]
+    assert (tmp_path / "c" / "truth" / "truth.json").is_file()
+    assert diagnosis.campaign_files(tmp_path / "c") == (recs, hold)  # truth/ is never a recording
 
 
 # ------------------------------------------------------------------------------------------- design points
@@ -390,9 +410,23 @@ def test_design_sweep_on_cluster_survives_a_killed_worker(cluster, tmp_path):
     # ballast moves the surge pitch (heavy: nose down) and not the mass
     assert rows[0]["mass_kg"] == rows[-1]["mass_kg"]
     assert rows[0]["surge.pitch"] != rows[-1]["surge.pitch"]
-    # a killed sweep resumes: remove two records, resume, get them back identical
-    for tid in ("p0001", "p0003"):
-        (out / "tasks" / f"{tid}.json").unlink()
-    shutil.rmtree(out / "runs", ignore_errors=True)
-    assert main([*args, "--out", str(out), "--cluster", cluster.address, "--resume"]) == 0
-    assert _records(out) == b
+    # a killed sweep (the client, SIGKILL after its first record) resumes and loses nothing
+    out2 = tmp_path / "killed"
+    run = subprocess.Popen([*cmd[:-4], "--out", str(out2), "--cluster", cluster.address, "--no-plot"],
+                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        t0 = time.time()
+        while time.time() - t0 < 180 and run.poll() is None and not list((out2 / "tasks").glob("*.json")):
+            time.sleep(0.05)
+        assert run.poll() is None, "the sweep ended before it could be killed"
+        run.kill()
+        run.wait()
+    finally:
+        if run.poll() is None:
+            run.kill()
+    done_before = _records(out2)
+    assert 1 <= len(done_before) < 4
+    assert not list(out2.rglob("*.tmp*"))  # no half-written file
+    assert main([*args, "--out", str(out2), "--cluster", cluster.address, "--resume", "--no-plot"]) == 0
+    after = _records(out2)
+    assert after == b and {k: after[k] for k in done_before} == done_before
