@@ -58,6 +58,8 @@ def test_train_tasks_validate_config_before_work():
         build_tasks("Autolycus-Depth-v0", [1], {"learnin_rate": [1e-3]}, 512)
     with pytest.raises(ConfigError, match="gamma"):
         build_tasks("Autolycus-Depth-v0", [1], {"gamma": [1.5]}, 512)
+    with pytest.raises(ValueError, match="--seeds"):
+        build_tasks("Autolycus-Depth-v0", [1], {"seed": [3]}, 512)
 
 
 def test_design_keys_checked():

@@ -138,6 +138,8 @@ def build_tasks(sets: Mapping[str, Sequence[float]], maneuvers: Sequence[str], c
     items = [c.item for c in load_components(vehicle.components)]
     for k in sets:
         _check_key(k, vehicle, items)
+    if "ballast" in sets and "mass.ballast" in sets:
+        raise KeyError("--set ballast and --set mass.ballast name the same quantity; give one")
     for m in maneuvers:
         if m not in MANEUVERS:
             raise KeyError(f"--maneuvers: unknown maneuver {m!r} (known: {', '.join(MANEUVERS)})")

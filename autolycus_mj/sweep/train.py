@@ -147,6 +147,9 @@ def build_tasks(env_id: str, seeds: Sequence[int], grid: Mapping[str, Sequence[A
     from autolycus_mj.training.config import check_env_id, resolve_config
 
     check_env_id(env_id)
+    for key, flag in (("seed", "--seeds"), ("total_timesteps", "--timesteps")):
+        if key in grid:
+            raise ValueError(f"--grid {key}=...: give the {key.replace('_', ' ')} with {flag}")
     tasks = []
     for ci, point in enumerate(grid_points(grid)):
         overrides: dict[str, Any] = {**(base or {})}
