@@ -75,6 +75,9 @@ def test_design_keys_checked():
         design_mod.build_tasks({"ballast": [0.0]}, ["loop"])
     with pytest.raises(KeyError, match="unknown key"):
         design_mod.build_tasks({"colour": [0.0]}, ["surge"])
+    # a fore-aft move with the CB tied to the CG's x is a re-trimmed vehicle: said, not hidden
+    assert "cb_at_cg_x" in design_mod.trim_note(["component.4.lcg_mm"])
+    assert design_mod.trim_note(["component.4.vcg_mm", "ballast"]) is None
 
 
 def test_random_campaigns_drawn_on_the_client(tmp_path):

@@ -173,6 +173,11 @@ def _cmd_design(args: argparse.Namespace) -> int:
     if not maneuvers:
         raise ValueError("--maneuvers: give at least one maneuver")
     tasks = build_tasks(sets, maneuvers, args.coefficients, args.dt)
+    from .design import trim_note
+
+    note = trim_note(list(sets))
+    if note:
+        print(f"note: {note}", file=sys.stderr)
     margs = {"set": args.sets, "maneuvers": maneuvers, "coefficients": args.coefficients, "dt": args.dt}
     summary, failed = _run("design", args, tasks, lambda f, t, r: summarize(f, t, r, plot=not args.no_plot), margs)
     print(f"table in {args.out / 'design.csv'} ({len(summary['rows'])} points)")

@@ -11,8 +11,10 @@ Keys (``--set KEY=LO:HI:N``, N values from LO to HI inclusive, or ``KEY=V1,V2,..
     ``mass_kg``, ``lcg_mm`` (from the bow), ``vcg_mm`` (above the keel) or ``ys_mm`` (to starboard); ITEM the item
     number. The mass properties (mass, CG, inertia) are recomputed with the vehicle file's [mass] settings
     (``mass_properties.compute``) and go into the MJCF ``<inertial>``; the buoyancy B is unchanged (no volume is
-    added), so a heavier component adds its extra weight to W - B; the centre of buoyancy follows xG
-    (``cb_at_cg_x``). The strip-theory Xud = -0.1 m follows the mass.
+    added), so a heavier component adds its extra weight to W - B. The vehicle file's ``cb_at_cg_x = true`` puts
+    the centre of buoyancy at the CG's x, so a fore-aft move is a re-trimmed vehicle (no pitch trim change; the
+    summary says so); a vertical move changes zG and with it the pitch restoring moment. The strip-theory
+    Xud = -0.1 m follows the mass.
 ``geometry.NAME``
     a [geometry] entry (hull radius, strut chord, drag coefficients, ...): the strip-theory set is recomputed.
 ``coefficients.NAME``
@@ -122,6 +124,18 @@ def _check_key(key: str, vehicle: Any, component_items: Sequence[str]) -> None:
         return
     raise KeyError(f"--set {key}: unknown key; use ballast, component.ITEM.COLUMN, geometry.NAME, "
                    "coefficients.NAME or thrusters.NAME.max_thrust|x|y|z")
+
+
+def trim_note(keys: Sequence[str]) -> str | None:
+    """A warning when the swept keys move the CG fore-aft while the vehicle file puts the CB at the CG's x."""
+    from autolycus_mj.vehicle import load_vehicle
+
+    moving = [k for k in keys if k.startswith("component.") and k.split(".")[-1] in ("lcg_mm", "mass_kg")]
+    if moving and load_vehicle().cb_at_cg_x:
+        return (f"{', '.join(moving)} moves the CG fore-aft, but the vehicle file sets cb_at_cg_x = true (the centre "
+                "of buoyancy follows the CG's x, sec. 4.3 'LCB and LCG must coincide'): every point is a re-trimmed "
+                "vehicle, so the pitch trim does not change (the inertia does, and for a mass also W - B and zG)")
+    return None
 
 
 def build_tasks(sets: Mapping[str, Sequence[float]], maneuvers: Sequence[str], coefficients: str = "final",
@@ -326,6 +340,9 @@ def summarize(folder: SweepFolder, tasks: Sequence[Task], records: Sequence[Mapp
     md = ["# Design study", "", f"{len(rows)} points ok, {len(failed)} failed. Swept: {', '.join(keys)}. "
           "Units SI (m/s, m, s, rad, rad/s).", ""]
     md += write_markdown(rows, cols)
+    note = trim_note(keys)
+    if note:
+        md += ["", f"Note: {note}."]
     if failed:
         md += ["", "Failed points:"] + [f"- {f['id']}: {f['error']}" for f in failed]
     atomic_write_text(root / "design.md", "\n".join(md) + "\n")
