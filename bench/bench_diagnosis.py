@@ -105,10 +105,10 @@ def run_one(job: dict[str, Any], work: Path) -> dict[str, Any]:
     d_camp = work / "campaign"
     camp = campaign(d_camp, effects=job["truth"] or None, channels=job["channels"], seed=job["seed"],
                     coefficient_error=job["coefficient_error"])
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     d = diagnose(camp.recordings, holdout=camp.holdout, report=False)
-    wall = time.perf_counter() - t0
-    out: dict[str, Any] = {**job, "named": d.named, "wall_s": wall, "n_recordings": len(camp.recordings),
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    out: dict[str, Any] = {**job, "named": d.named, "wall_s": wall, "cpu_s": cpu, "n_recordings": len(camp.recordings),
                            "unexplained": [u["dof"] for u in d.unexplained],
                            "proposed": [p.get("term") for p in getattr(d, "proposed", [])],
                            "reduction": d.fit["holdout_nrmse_summary"]["reduction"],
@@ -177,9 +177,12 @@ def report(results: list[dict[str, Any]]) -> None:
         print(f"\ntwo effects (buoyancy_depth + thruster_lag): named {r['named']}, both found: {r['both_found']}, "
               f"parameter errors {({k: round(v, 3) for k, v in r['param_errors'].items()})}")
     walls = [r["wall_s"] for r in results]
+    cpus = [r["cpu_s"] for r in results if "cpu_s" in r]
     if walls:
         print(f"\nwall time of a 4-recording diagnosis on this machine: median {np.median(walls):.0f} s, "
-              f"max {np.max(walls):.0f} s over {len(walls)} (goal <= 60 s)")
+              f"max {np.max(walls):.0f} s over {len(walls)} (goal <= 60 s)"
+              + (f"; CPU time median {np.median(cpus):.0f} s, max {np.max(cpus):.0f} s (the wall time of an idle "
+                 "machine; the wall time above includes waiting for other processes)" if cpus else ""))
 
 
 def main() -> None:

@@ -39,6 +39,10 @@ _EXPORTS: dict[str, str] = {
     # the thesis reconstruction
     "thesis_descent_53g": "reconstruction",
     "load_thesis_descent": "reconstruction",
+    # the thesis's only real time series (Table 5-2, narrow turn)
+    "thesis_narrow_turn": "narrow_turn",
+    "load_thesis_narrow_turn": "narrow_turn",
+    "estimate_starts": "fit",
     # end-to-end demonstration
     "demo_diagnosis": "demo",
     # batched evaluation
@@ -67,20 +71,24 @@ __all__ = [
     "fit",
     "load_fitted_vehicle",
     "load_thesis_descent",
+    "load_thesis_narrow_turn",
+    "estimate_starts",
     "parse_effects",
     "prepare",
     "select_coefficients",
     "simulate_maneuvers",
     "synthesize_campaign",
     "thesis_descent_53g",
+    "thesis_narrow_turn",
 ]
 
 if TYPE_CHECKING:
     from ._src.batch import Evaluator, Job, prepare
     from ._src.demo import demo_diagnosis
     from ._src.diagnose import Criteria, Diagnosis, diagnose, load_fitted_vehicle
-    from ._src.fit import FitResult, ParameterEstimate, fit, select_coefficients
+    from ._src.fit import FitResult, ParameterEstimate, estimate_starts, fit, select_coefficients
     from ._src.library import CANDIDATES, explain
+    from ._src.narrow_turn import load_thesis_narrow_turn, thesis_narrow_turn
     from ._src.reconstruction import load_thesis_descent, thesis_descent_53g
     from ._src.synth import (
         DEFAULT_MANEUVERS,
