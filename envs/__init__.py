@@ -4,6 +4,7 @@ Importing this package registers ``Autolycus-Depth-v1`` / ``Autolycus-Heading-v1
 reverse thrust limits as the thesis measured them, ``actuation="measured"``) and ``Autolycus-Depth-v0`` /
 ``Autolycus-Heading-v0`` (every thruster +-1.75 N, ``actuation="symmetric"``, unchanged: the shipped policies
 are v0 policies), single env entry points and batched ``vector_entry_point``;
+and ``Autolycus-Waypoint-v1`` (3-D waypoint following, measured limits);
 ``gymnasium.make("autolycus_mj:Autolycus-Depth-v1")`` works once ``autolycus_mj`` imports this package.
 Registration is idempotent.
 """
@@ -12,6 +13,7 @@ from __future__ import annotations
 
 ENV_IDS: tuple[str, ...] = (
     "Autolycus-Depth-v0", "Autolycus-Heading-v0", "Autolycus-Depth-v1", "Autolycus-Heading-v1",
+    "Autolycus-Waypoint-v1",
 )
 
 _SPECS: dict[str, dict[str, object]] = {
@@ -35,6 +37,12 @@ _SPECS: dict[str, dict[str, object]] = {
         "entry_point": "autolycus_mj.envs.heading:HeadingEnv",
         "vector_entry_point": "autolycus_mj.envs.vector:HeadingVectorEnv",
         "max_episode_steps": 600,
+        "kwargs": {"actuation": "measured"},
+    },
+    "Autolycus-Waypoint-v1": {
+        "entry_point": "autolycus_mj.envs.waypoint:WaypointEnv",
+        "vector_entry_point": "autolycus_mj.envs.waypoint:WaypointVectorEnv",
+        "max_episode_steps": 1800,
         "kwargs": {"actuation": "measured"},
     },
 }

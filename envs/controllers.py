@@ -38,6 +38,7 @@ from .heading import HEADING_OBS_NAMES
 __all__ = [
     "POLICIES",
     "PIDDepth",
+    "LOSWaypoint",
     "PIDHeading",
     "Predictor",
     "RandomPolicy",
@@ -372,8 +373,12 @@ class PIDHeading(PIDDepth):
         self.k_psi, self.r_max, self.nrr_ff = k_psi, r_max, nrr_ff
         self.k_ipsi, self.ipsi_max, self.ipsi_window = k_ipsi, ipsi_max, ipsi_window
 
+    def heading_error(self, obs: np.ndarray) -> np.ndarray:
+        """wrap(target heading - psi) in rad from the observations."""
+        return np.arctan2(self.col(obs, "sin_heading_error"), self.col(obs, "cos_heading_error"))
+
     def yaw(self, obs: np.ndarray, state: np.ndarray) -> np.ndarray:
-        e = np.arctan2(self.col(obs, "sin_heading_error"), self.col(obs, "cos_heading_error"))
+        e = self.heading_error(obs)
         r = self.col(obs, "r")
         r_ref = np.clip(self.k_psi * e, -self.r_max, self.r_max)
         integ = state[:, 2]
@@ -383,6 +388,26 @@ class PIDHeading(PIDDepth):
         hold = ((np.abs(n_des) > n_lim) & (np.sign(e) == np.sign(n_des))) | (np.abs(e) >= self.ipsi_window)
         state[:, 2] = np.where(hold, integ, np.clip(integ + self.k_ipsi * e * self.dt, -self.ipsi_max, self.ipsi_max))
         return n_des
+
+
+class LOSWaypoint(PIDHeading):
+    """Line-of-sight guidance + :class:`PIDHeading` for ``Autolycus-Waypoint-v1``: the desired heading is the
+    leg course plus atan(-cross-track error / ``lookahead``) (Fossen's lookahead LOS: steer towards the point
+    ``lookahead`` m ahead on the leg); depth, pitch and speed as :class:`PIDDepth`, the depth target being the
+    current waypoint's."""
+
+    def __init__(self, obs_names: Sequence[str] | None = None, *, lookahead: float = 2.0, **kw: Any) -> None:
+        from .waypoint import WAYPOINT_OBS_NAMES
+
+        super().__init__(WAYPOINT_OBS_NAMES if obs_names is None else obs_names, **kw)
+        if not lookahead > 0:
+            raise ValueError(f"lookahead must be > 0 m, got {lookahead}")
+        self.lookahead = float(lookahead)
+
+    def heading_error(self, obs: np.ndarray) -> np.ndarray:
+        course_err = np.arctan2(self.col(obs, "sin_course_error"), self.col(obs, "cos_course_error"))
+        e = course_err - np.arctan(self.col(obs, "cross_track_error") / self.lookahead)
+        return np.arctan2(np.sin(e), np.cos(e))
 
 
 class RandomPolicy:
@@ -471,6 +496,8 @@ def _with_limits(env_id: str, kw: dict[str, Any]) -> dict[str, Any]:
 def _pid(env_id: str, **kw: Any) -> Predictor:
     names = obs_names_for(env_id)
     kw = _with_limits(env_id, kw)
+    if "cross_track_error" in names:
+        return LOSWaypoint(names, **kw)
     return PIDHeading(names, **kw) if _is_heading(env_id) else PIDDepth(names, **kw)
 
 
@@ -478,6 +505,7 @@ PolicyFactory = Callable[..., Predictor]
 
 POLICIES: dict[str, PolicyFactory] = {
     "pid": _pid,
+    "los": _pid,  # on Autolycus-Waypoint-v1: line-of-sight guidance + PID (the same as "pid" there)
     "thesis": lambda env_id, **kw: ThesisDepthControl(obs_names_for(env_id), **_with_limits(env_id, kw)),
     "thesis-bangbang": lambda env_id, **kw: ThesisDepthPitchControl(obs_names_for(env_id), **_with_limits(env_id, kw)),
     "random": lambda env_id, seed=None, **kw: RandomPolicy(seed),

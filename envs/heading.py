@@ -70,7 +70,7 @@ class HeadingEnv(AutolycusEnv):
     the simulation). The vehicle cruises at a commanded forward speed and must turn to and hold a commanded
     heading while holding its starting depth with small pitch and roll. Heading is controlled by differential
     horizontal thrust (yaw moment (T_port - T_stbd) x 0.2 m, at most (1.75 + 1.5) x 0.2 = 0.65 N m in v1 (one
-    thruster ahead, the other astern; v0: 0.7 N m), for a top yaw rate of about 6.2 deg/s (v0: 6.5 deg/s): a
+    thruster ahead, the other astern; v0: 0.7 N m), for a top yaw rate of about 6.3 deg/s (v0: 6.5 deg/s): a
     180 deg turn takes about 30 s), speed by their common mode, depth and pitch by the vertical
     thrusters. Heading errors wrap around: the error is wrap(target - psi) in [-180, 180) deg.
 

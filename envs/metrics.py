@@ -51,8 +51,8 @@ __all__ = [
 DEFAULT_EVAL_SEED = 1_000_000
 DEPTH_BAND = 0.1  # m
 HEADING_BAND = 2.0  # deg
-BANDS: dict[str, float] = {"depth_error": DEPTH_BAND, "heading_error": HEADING_BAND}
-UNITS: dict[str, str] = {"depth_error": "m", "heading_error": "deg"}
+BANDS: dict[str, float] = {"depth_error": DEPTH_BAND, "heading_error": HEADING_BAND, "cross_track_error": 0.5}
+UNITS: dict[str, str] = {"depth_error": "m", "heading_error": "deg", "cross_track_error": "m"}
 HOLD_WINDOW = 20.0  # s, for rms_error_last
 METRIC_KEYS: tuple[str, ...] = (
     "rms_error",

@@ -561,3 +561,72 @@ def test_v1_full_vertical_thrust_descends_at_the_thesis_rate():
     doc = DepthEnv.__doc__
     assert "* v1:" in doc and "* v0:" in doc and "0.75" in doc and "-1.5" in doc
     assert "* v1:" in HeadingEnv.__doc__
+
+
+# ------------------------------------------------------------------ Autolycus-Waypoint-v1 (issue #11 part 3)
+def test_waypoint_check_env_and_docstring():
+    from autolycus_mj.envs.waypoint import WAYPOINT_OBS_NAMES, WaypointEnv
+
+    env = _make("Autolycus-Waypoint-v1", randomize=True, obs_noise=1.0)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        check_env(env.unwrapped)
+    unexpected = [str(w.message) for w in caught if not any(a in str(w.message) for a in ACCEPTED_WARNINGS)]
+    assert not unexpected, unexpected
+    assert env.observation_space.shape == (len(WAYPOINT_OBS_NAMES),) == (20,)
+    assert gym.spec("Autolycus-Waypoint-v1").max_episode_steps == 1800
+    doc = WaypointEnv.__doc__
+    for section in ("## Action Space", "## Observation Space", "## Rewards", "## Starting State", "## Episode End",
+                    "## Version History", "`cross_track_error`"):
+        assert section in doc
+    with pytest.raises(ValueError, match="cruise speed"):
+        _make("Autolycus-Waypoint-v1", zero_speed_prob=0.5)
+
+
+def test_waypoint_batched_equals_single_envs():
+    n = 4
+    kw = dict(randomize=True, obs_noise=1.0, max_episode_steps=120, leg_length=(0.4, 0.8), accept_radius=0.6)
+    sync = gym.make_vec("Autolycus-Waypoint-v1", num_envs=n, vectorization_mode="sync", **kw)
+    bat = gym.make_vec("Autolycus-Waypoint-v1", num_envs=n, vectorization_mode="vector_entry_point", **kw)
+    os_, _ = sync.reset(seed=11)
+    ob, _ = bat.reset(seed=11)
+    np.testing.assert_allclose(ob, os_, rtol=0, atol=1e-6)
+    rng = np.random.default_rng(4)
+    reached = 0
+    for _ in range(260):
+        a = rng.uniform(-1, 1, (n, 4))
+        a[:, :2] = 1.0  # full ahead: the vehicles pass through some of the short legs' waypoints
+        rs, rb = sync.step(a), bat.step(a)
+        np.testing.assert_allclose(rb[0], rs[0], rtol=0, atol=2e-5)
+        np.testing.assert_allclose(rb[1], rs[1], rtol=0, atol=1e-6)
+        np.testing.assert_array_equal(rb[2], rs[2])
+        np.testing.assert_array_equal(rb[3], rs[3])
+        reached += int(np.sum(rb[4]["reward_waypoint"] > 0))
+    assert reached >= 1  # the comparison went through waypoint switches
+    sync.close()
+    bat.close()
+
+
+def test_los_baseline_completes_routes():
+    from autolycus_mj.envs.controllers import LOSWaypoint, get_policy
+    from autolycus_mj.envs.metrics import evaluate_policy
+
+    pol = get_policy("los", "Autolycus-Waypoint-v1")
+    assert isinstance(pol, LOSWaypoint)
+    env = _make("Autolycus-Waypoint-v1", randomize=True)
+    obs, info = env.reset(seed=3)
+    total, terms_sum = 0.0, 0.0
+    for _ in range(1800):
+        a, _ = pol.predict(obs)
+        obs, r, term, trunc, info = env.step(a)
+        total += r
+        terms_sum += sum(info[k] for k in env.unwrapped.REWARD_TERMS)
+        if term or trunc:
+            break
+    assert term and info["route_complete"] and info["waypoint_index"] == 3
+    assert not (info["surfaced"] or info["attitude_runaway"] or info["diverged"])
+    assert total == pytest.approx(terms_sum)
+    eps = evaluate_policy("Autolycus-Waypoint-v1", pol, episodes=3, env_kwargs={"randomize": True}, record=0)
+    for e in eps:
+        assert e["error_unit"] == "m" and e["rms_error"] < 1.5  # cross-track RMS
+        assert e["length"] < 1800  # every route completed before the time limit
