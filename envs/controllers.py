@@ -16,6 +16,7 @@ the batch size changes). Observations are decoded by name through the task's ``O
 - :class:`ThesisDepthControl`: the thesis's DEPTHCONTROL (autodynsc.m), exactly as written.
 - :class:`ThesisDepthPitchControl`: the thesis's bang-bang DEPTHPITCHCONTROL, exactly as written.
 - :class:`PIDDepth`, :class:`PIDHeading`: tuned cascaded PIDs (the strong baselines).
+- :class:`LOSWaypoint`: line-of-sight guidance + the PIDs for ``Autolycus-Waypoint-v1``.
 - :class:`RandomPolicy`, :class:`ZeroPolicy`.
 
 The policy registry :data:`POLICIES` maps a name to a factory ``factory(env_id, **kwargs) -> predictor``;
@@ -154,8 +155,10 @@ class ThesisDepthControl(_Controller):
     saturates the vertical thrusters in opposition once z exceeds about 2.75 m (Taft = -1.75 N up, Tfore =
     +1.75 N down: a nose-down moment of 1.46 N m, about the restoring moment at 80-90 deg), and the +100 q term
     feeds the pitch rate back with the destabilising sign (q > 0 raises Taft and lowers Tfore: more nose-up
-    moment). Measured over 100 episodes from 2-20 m: the vehicle pitches nose-down and the 60 deg attitude
-    limit ends every episode after about 11 s. Stateless.
+    moment). Measured over 100 episodes from 2-20 m on v0 (1.75 N): the vehicle pitches nose-down and the 60
+    deg attitude limit ends every episode after about 11 s. On v1 (the measured 0.75 / 0.60 N) the saturated
+    moment is smaller: no episode terminates, but the RMS pitch is 18 deg and 2 of 100 episodes settle
+    (RMS error 2.55 m against the PID's 0.97 m). Stateless.
     """
 
     def __init__(self, obs_names: Sequence[str] = DEPTH_OBS_NAMES, *, kdp: float = 0.1, kpp: float = 1.0,
