@@ -65,7 +65,10 @@ def test_axis_limits_use_the_episode_parameters_and_refuse_unmodelled_effects():
     assert lim.push_neg == pytest.approx(g["gain_fore"] * 0.643 + g["gain_aft"] * 0.514 - task.ballast[0])
     assert lim.inertia == pytest.approx(task._m_rb[2, 2] - c.Zwd) and lim.quad == pytest.approx(-c.Zww)
     h = axis_limits(task, 0, "heading")
-    assert h.push_pos == pytest.approx(0.2 * (g["gain_port"] * 1.75 + g["gain_stbd"] * 1.5))
+    n_pos = 0.2 * (g["gain_port"] * 1.75 + g["gain_stbd"] * 1.5)  # port ahead, stbd astern
+    n_neg = 0.2 * (g["gain_port"] * 1.5 + g["gain_stbd"] * 1.75)
+    assert h is not None and h.push_pos > n_pos  # plus the sway-coupled allowance, the same both ways
+    assert h.push_pos - h.push_neg == pytest.approx(n_pos - n_neg)
     env2 = gym.make("Autolycus-Depth-v1", effects={"current": {"vx": 0.05, "vy": 0.0}}).unwrapped
     env2.reset(seed=7)
     assert axis_limits(env2.task, 0, "depth") is None
