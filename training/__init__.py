@@ -12,3 +12,14 @@
 
 This package imports nothing heavy: torch and stable-baselines3 load only when a model is trained or loaded.
 """
+
+__all__ = ["load_policy"]
+
+
+def __getattr__(name: str) -> object:
+    """``from autolycus_mj.training import load_policy`` (imported on first use; nothing heavy)."""
+    if name == "load_policy":
+        from .policies import load_policy
+
+        return load_policy
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

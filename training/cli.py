@@ -42,11 +42,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "print a table of tracking metrics, and optionally write JSON and a plot (atomically).",
     )
     c.add_argument("--env", required=True, help="env id")
-    c.add_argument("--policies", nargs="+", default=["ppo", "pid", "thesis"],
-                   help="policy names (ppo, pid, thesis, thesis-bangbang, random) or run paths")
+    c.add_argument("--policies", "--policy", dest="policies", nargs="+", default=["ppo", "pid", "thesis"],
+                   help="policy names (ppo, pid, thesis, thesis-bangbang, random, zero) or run paths (a training "
+                   "run folder or an exported NAME.json), as in `evaluate` (default ppo pid thesis; --policy is "
+                   "the same option)")
     c.add_argument("--episodes", type=int, default=100, help="held-out episodes per policy (default 100)")
     c.add_argument("--seed-base", type=int, help="first episode seed (default: the test range, see config.py)")
-    c.add_argument("--no-randomize", action="store_true", help="nominal vehicle instead of randomised ones")
+    c.add_argument("--randomize", action=argparse.BooleanOptionalAction, default=True,
+                   help="randomised vehicles (coefficients, ballast, thruster gains, sensor noise), the default as "
+                   "in `evaluate`; --no-randomize for the nominal vehicle")
     c.add_argument("--json", type=Path, help="write the results as JSON")
     c.add_argument("--plot", type=Path, help="write a PNG: error distribution per policy + one example episode")
     c.add_argument("--debug", action="store_true", help="show tracebacks")
@@ -144,7 +148,7 @@ def _compare(args: argparse.Namespace) -> int:
     if args.episodes < 1:
         raise ValueError(f"--episodes must be >= 1, got {args.episodes}")
     _check_report_paths([p for p in (args.json, args.plot) if p is not None], args.policies)
-    env_kwargs = {"randomize": not args.no_randomize}
+    env_kwargs = {"randomize": bool(args.randomize)}
     seed_base = TEST_SEED_BASE if args.seed_base is None else args.seed_base
     results = compare(args.env, args.policies, args.episodes, seed_base=seed_base, env_kwargs=env_kwargs)
     print(format_table(results))

@@ -168,7 +168,7 @@ def compare(
 
 
 def format_table(results: Mapping[str, Any]) -> str:
-    """A fixed-width table: one row per policy, mean +- std of each metric over the episodes."""
+    """A fixed-width table: one row per policy, mean ± std of each metric over the episodes."""
     pols = results["policies"]
     unit = next(iter(pols.values()))["summary"].get("error_unit", "") if pols else ""
     headers = ["policy", *[h.format(u=unit) for _, h, _ in TABLE_COLUMNS], "settled", "terminated", "bounded"]
@@ -178,7 +178,7 @@ def format_table(results: Mapping[str, Any]) -> str:
         cells = [name]
         for key, _, fmt in TABLE_COLUMNS:
             m, sd = s[key]["mean"], s[key]["std"]
-            cells.append("n/a" if not math.isfinite(m) else f"{fmt.format(m)} +- {fmt.format(sd)}")
+            cells.append("n/a" if not math.isfinite(m) else f"{fmt.format(m)} ± {fmt.format(sd)}")
         cells += [f"{100 * s['settled_fraction']:.0f} %", f"{100 * s['terminated_fraction']:.0f} %",
                   f"{100 * s.get('bounded_fraction', 0.0):.0f} %"]  # episodes behind the bound/excess means
         rows.append(cells)
@@ -189,7 +189,7 @@ def format_table(results: Mapping[str, Any]) -> str:
         return "  ".join(c.ljust(w) if i == 0 else c.rjust(w) for i, (c, w) in pairs)
 
     title = (f"{results['env_id']}: {results['episodes']} held-out episodes (seeds {results['seeds']}), "
-             f"env_kwargs {results['env_kwargs']}; mean +- std; settling time over settled episodes")
+             f"env_kwargs {results['env_kwargs']}; mean ± std; settling time over settled episodes")
     return "\n".join([title, line(headers), line(["-" * w for w in widths]), *(line(r) for r in rows)])
 
 
