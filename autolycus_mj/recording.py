@@ -499,7 +499,8 @@ def read_recording(
                 r_ok = channels["r"][ok]
                 both = np.isfinite(r_ok[1:]) & np.isfinite(r_ok[:-1])
                 turned = float(np.sum(0.5 * np.abs(r_ok[1:] + r_ok[:-1])[both] * np.diff(tp)[both]))
-                changed = float(np.sum(np.abs(_wrap(np.diff(pp)))[both]))
+                # per-sample sensor noise (HEADING_NOISE of slack) must not add up over a long, nearly straight run
+                changed = float(np.sum(np.maximum(np.abs(_wrap(np.diff(pp))) - HEADING_NOISE, 0.0)[both]))
                 if turned > 0.2 and changed > 10.0 * turned:
                     raise RecordingError(
                         f"{path}: column 'psi' changes by {changed:.3g} in total while the yaw rate r integrates to "

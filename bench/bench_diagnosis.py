@@ -176,7 +176,11 @@ def report(results: list[dict[str, Any]]) -> None:
     for r in pairs:
         print(f"\ntwo effects (buoyancy_depth + thruster_lag): named {r['named']}, both found: {r['both_found']}, "
               f"parameter errors {({k: round(v, 3) for k, v in r['param_errors'].items()})}")
-    walls = [r["wall_s"] for r in results]
+    errs = [r for r in results if r.get("error")]
+    if errs:
+        print(f"\ncampaigns that failed with an error (counted as nothing named): {len(errs)}: "
+              + "; ".join(r["error"][:160] for r in errs))
+    walls = [r["wall_s"] for r in results if math.isfinite(r["wall_s"])]
     cpus = [r["cpu_s"] for r in results if "cpu_s" in r]
     if walls:
         print(f"\nwall time of a 4-recording diagnosis on this machine: median {np.median(walls):.0f} s, "
@@ -208,7 +212,15 @@ def main() -> None:
     results = []
     for i, job in enumerate(jobs):
         with tempfile.TemporaryDirectory(prefix="camp_") as tmp:
-            r = run_one(job, Path(tmp))
+            try:
+                r = run_one(job, Path(tmp))
+            except Exception as exc:  # a failure is a result too (counted as "nothing named", error kept)
+                r = {**job, "named": [], "error": f"{type(exc).__name__}: {exc}", "wall_s": math.nan,
+                     "unexplained": [], "reduction": None, "parameters": {}}
+                if job["kind"] == "effect":
+                    r.update(true=next(iter(job["truth"])), first_right=False, param_error=None)
+                elif job["kind"] == "pair":
+                    r.update(both_found=False, param_errors={})
         results.append(r)
         with log.open("a", encoding="utf-8") as f:
             f.write(json.dumps(r) + "\n")

@@ -697,9 +697,8 @@ def diagnose(
     else:
         coef_names, selection = list(params), {"selected": list(params), "method": "given"}
     log(f"baseline coefficients: {coef_names}")
-    # every recording's start: pre-estimated on its first seconds with the prior model, then fitted with the rest
-    starts0 = estimate_starts(ev, fit_idx, [(base, Effects())])[0]
-    space0 = _space(coef_names, base, base, {}, ev, fit_idx, starts0, z_max, None)
+    # every recording's start: from its measurements (unmeasured components at rest), fitted with the rest
+    space0 = _space(coef_names, base, base, {}, ev, fit_idx, {}, z_max, None)
     prob0 = Problem(ev, space0, fit_idx)
     res0 = run_one(ev, levenberg_marquardt(prob0, np.zeros(len(space0)), max_iter=25, min_sensitivity=0.3))
     if not res0.success:

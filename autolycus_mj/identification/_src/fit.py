@@ -27,7 +27,6 @@ from .params import (
     effect_param,
     init_param,
     parse_param_names,
-    with_start,
 )
 
 INIT_COMPONENTS = INIT_STATE  # every state at the start of a recording is estimated
@@ -333,8 +332,10 @@ def estimate_starts(ev: Evaluator, recs: Sequence[int], models: Sequence[tuple[C
                     *, seconds: float = START_WINDOW, max_iter: int = 8) -> list[dict[int, np.ndarray]]:
     """The initial state (12,) of every recording in ``recs`` under each model, estimated by a free-run fit
     (measurements as priors, unmeasured components free) to the recording's first ``seconds`` only (truncated
-    copies), all models in one batch. Used as the start of the full fits and for held-out recordings, whose
-    remainder is never seen by it."""
+    copies), all models in one batch. Used for held-out recordings (whose remainder is never seen by it), under
+    each model that is scored. Not used to start the fits of the fitted recordings: under a wrong starting
+    model it fits the model's error into the unmeasured components (measured: a 30 % wrong Xuu then ended at
+    -42.4 instead of -39.9)."""
     if not recs:
         return [{} for _ in models]
     copies = ev.add_init_copies(recs, seconds)
@@ -406,10 +407,9 @@ def fit(
             raise RuntimeError("the recordings are not sensitive to any coefficient; name --params explicitly")
     z_max = max((float(np.nanmax(p.y[:, STATE_INDEX["z"]])) for p in ev.recs if "z" in p.channels), default=None)
     starts = {n: v for e, d in eff.as_dict().items() for k, v in d.items() if (n := f"{e}.{k}") in names}
-    x0s = estimate_starts(ev, idx, [(base, eff)])[0] if free_initial is not False else {}
-    defs = build_defs(names, base, z_max=z_max, starts=starts) + [
-        with_start(d, float(x0s[d.rec][INIT_STATE.index(d.key)])) if d.rec in x0s else d
-        for d in init_defs(ev, idx, free_initial)]
+    # the starts begin at their measurements (unmeasured ones at rest) and are fitted with everything else; a
+    # pre-estimate under the starting coefficients would fit their error into the unmeasured components
+    defs = build_defs(names, base, z_max=z_max, starts=starts) + init_defs(ev, idx, free_initial)
     space = ParamSpace(defs, base, eff)
     prob = Problem(ev, space, idx)
     res = run_one(ev, levenberg_marquardt(prob, np.zeros(len(space)), max_iter=max_iter, prune=True,
