@@ -147,3 +147,52 @@ def test_per_vehicle_terms_update_equals_full_update() -> None:
     b.set_parameters(effects=[Effects(), new, Effects()])
     np.testing.assert_array_equal(a._runner.params, b._runner.params)
     np.testing.assert_array_equal(a.params.effects.terms, b.params.effects.terms)
+
+
+# ---------------------------------------------------------------------- the diagnosis proposes a missing term
+def test_candidate_keys_and_words() -> None:
+    from autolycus_mj.identification._src.terms import candidate_keys, describe_terms
+
+    keys = candidate_keys(["u", "z", "theta", "psi"], dofs=["pitch", "heave", "roll"])
+    assert "M_u*w" in keys and "Z_u*w" in keys
+    assert not any(k[0] in "KXNY" for k in keys)  # roll is not measured; surge and yaw not asked for
+    words = describe_terms([
+        {"term": "Z_u*w", "coefficient": -15.2, "ci": 1.1, "unit": "N/(m^2/s^2)"},
+        {"term": "M_u*w", "coefficient": 4.1, "ci": 0.3, "unit": "N m/(m^2/s^2)"},
+    ])
+    assert words["Z_u*w"] == words["M_u*w"]
+    assert words["Z_u*w"].startswith("a heave force and a pitch moment growing with u*w")
+    assert "Z = -15.2 ± 1.1" in words["Z_u*w"] and "hull lift" in words["Z_u*w"]
+
+
+@pytest.mark.slow
+def test_concealed_pitch_moment_is_proposed_as_a_speed_term() -> None:
+    """A bent-fin pitch moment M = 1.0 u|u| N m (outside the effect library, added by the synth's separate numpy
+    force path): the diagnosis (library search off, to keep the test within a few minutes) proposes a pitch moment
+    in the speed, whose moment at the recorded speeds matches the concealed one within 25 %."""
+    from autolycus_mj.identification import diagnose, synthesize_campaign
+
+    camp = synthesize_campaign(None, seed=8, unknown="bent_fin_pitch:k=1.0")
+    d = diagnose(camp.recordings, holdout=camp.holdout, report=False, candidates=())
+    pitch = [p for p in d.proposed if p["dof"] == "pitch"]
+    assert pitch, (d.unexplained, d.notes)
+    p = pitch[0]
+    assert p["feature"] in {"u|u|", "u"}, p
+    assert p["ci"] is not None and p["ci"] < 0.2 * abs(p["coefficient"])
+    u = np.concatenate([r.channels["u"] for r in camp.recordings])
+    truth = u * np.abs(u)
+    got = p["coefficient"] * (u * np.abs(u) if p["feature"] == "u|u|" else u)
+    ratio = float(np.sqrt(np.mean(got**2)) / np.sqrt(np.mean(truth**2)))
+    assert abs(ratio - 1.0) < 0.25, (p, ratio)
+    assert float(np.corrcoef(got, truth)[0, 1]) > 0.9
+    assert "pitch moment" in p["explanation"] and p["evidence"]["added"]["holdout_improvement"] >= 0.02
+    assert d.as_dict()["proposed"][0]["term"] == p["term"]
+
+
+@pytest.mark.slow
+def test_clean_campaign_gets_no_proposed_term() -> None:
+    from autolycus_mj.identification import diagnose, synthesize_campaign
+
+    camp = synthesize_campaign(None, seed=5)
+    d = diagnose(camp.recordings, holdout=camp.holdout, report=False, candidates=())
+    assert d.proposed == [], [(p["term"], p["coefficient"]) for p in d.proposed]

@@ -195,6 +195,12 @@ def write_report(diag: Diagnosis, out: Path) -> None:
         L.append("")
     if diag.unexplained:
         L += ["## Unexplained", ""] + [f"- {u['description']}." for u in diag.unexplained] + [""]
+    if getattr(diag, "proposed", None):  # terms beyond the effect library (_src/terms.py)
+        L += ["## Proposed terms (outside the effect library; not in the fitted model)", "",
+              "| term | DOF | coefficient | 95 % CI | unit |", "|---|---|---|---|---|"]
+        L += [f"| {p['term']} | {p['dof']} | {_fmt(p['coefficient'], 4)} | ±{_fmt(p['ci'], 3)} | {p['unit']} |"
+              for p in diag.proposed]
+        L += [""] + [f"- {e}." for e in dict.fromkeys(p["explanation"] for p in diag.proposed)] + [""]
     f = diag.fit
     L += ["## Held-out NRMSE (free-run simulation)", "", f"Held out: {f['holdout_mode']}.", "",
           "| recording | channel | thesis | before | after | reduction |", "|---|---|---|---|---|---|"]

@@ -4,26 +4,31 @@ When the diagnosis leaves a significant residual unexplained, this module search
 ``tau[dof] += c * feature(state, thrust)`` (:mod:`autolycus_mj.force_terms`: u|u|, w|w|, u*w, u*q, z, each
 thrust, ... in every measured DOF) *inside the simulation-error fit*:
 
-1. **Screen** (linearised, one batch): the Jacobian of the current model's residuals with respect to every
-   candidate coefficient, each a forward difference of the batched multiple-shooting simulation (the terms run
-   in the compiled kernel). The current fit's own Jacobian is projected out, so a term is credited only with
-   what the refitted coefficients, effects and initial states cannot absorb.
-2. **Sparse selection**: greedy forward selection (orthogonal matching pursuit) on the projected problem, each
-   step taking the term with the largest predicted chi^2 gain in effective units (every (recording, channel)
-   block discounted by the lag-1 autocorrelation of its predicted residual, as the acceptance F-test does),
-   while that gain exceeds ``screen_chi2``; then sequential thresholding: the selected terms are refitted
-   together (linearised) and any whose |coefficient| / standard error is below ``min_t`` is dropped, until none
-   is. (pysindy's STLSQ thresholds raw coefficients of an equation-error regression; here the regression is the
-   linearised simulation error with nuisance parameters projected out, and the threshold is a t-statistic, so it
-   is a few lines of numpy rather than a dependency.)
-3. **Refit** the surviving terms with the model's coefficients, effects and initial states by the same
-   Levenberg-Marquardt as the effects, from the linearised estimate; a term whose 95 % CI includes 0 is dropped
-   and the rest refitted (at most twice).
-4. **Accept** under the effects' own tests (``diagnose._stats`` and the held-out veto): F-test with the
-   per-block effective sample size at ``alpha`` divided by the number of candidates screened over 9 (the
-   library's Bonferroni share), delta BIC > 10, every CI excluding 0, no coefficient at its bound, >= 20 % of
-   the excess misfit and >= 0.01 of the noise variance per residual removed, and (with held-out recordings)
-   the held-out free-run chi^2 improved by >= 2 %.
+1. **Screen** (linearised, one batch per round): the Jacobian of the current model's residuals with respect to
+   every candidate coefficient, each a forward difference of the batched multiple-shooting simulation (the terms
+   run in the compiled kernel). The current fit's own Jacobian (coefficients, effects, initial states) is
+   projected out, so a term is credited only with what the refitted model cannot absorb; each candidate's
+   predicted chi^2 gain is scored in effective units (every (recording, channel) block discounted by the lag-1
+   autocorrelation of its predicted residual, the statistic of the acceptance F-test).
+2. **Forward stepwise selection** (a greedy sparse regression: one term per round, at most ``max_terms``): the
+   ``max_full_fits`` best-screened candidates (predicted gain > ``screen_chi2`` and >= ``screen_fraction`` of the
+   best) are refitted in full, each with all the model's parameters, by the same batched Levenberg-Marquardt as
+   the effects, concurrently; the one with the largest chi^2 reduction that passes the acceptance tests joins
+   the model, and the next round screens again from the refitted model. Candidates that fit (almost) as well
+   are listed in ``undecided_with``.
+3. **Thresholding in the full fit**: once no further term is accepted, every accepted term whose 95 % CI now
+   includes 0 (fitted together with the others) is dropped and the rest refitted. (pysindy was not used: its
+   STLSQ thresholds the raw coefficients of an equation-error regression on measured derivatives, which sparse
+   channels (u, z, theta, psi) do not give; here each term is judged inside the simulation-error fit with the
+   nuisance parameters refitted, and the threshold is its confidence interval.)
+4. **Acceptance** of each added term, the effects' own tests (``diagnose._stats``, with k = 1 new parameter, and
+   the held-out veto): F-test with the per-block effective sample size at ``alpha`` x 9 / (candidates screened)
+   (the library's Bonferroni share spread over the larger search), delta BIC > 10, its 95 % CI excluding 0, not
+   at a bound, >= 20 % of the current excess misfit and >= 0.01 of the noise variance per residual removed, and
+   (with held-out recordings) the held-out free-run chi^2 improved by >= 2 %.
+
+Candidates: every feature of :data:`autolycus_mj.force_terms.FEATURES` in every DOF that is measured and (as the
+diagnosis calls it) has an unexplained residual.
 
 Accepted terms are reported in words, grouped by feature ("a heave force and a pitch moment growing with u*w
 ...: hull lift the model lacks"), each with its coefficient, unit and CI. They are proposals: the final model
@@ -78,7 +83,7 @@ class TermCriteria:
     max_terms: int = 4  # at most this many terms added (one per round)
     screen_chi2: float = 20.0  # a term must be predicted to improve the effective chi^2 by this much
     screen_fraction: float = 0.05  # ... and by at least this share of the best candidate's prediction
-    max_full_fits: int = 3  # candidates refitted in full per round
+    max_full_fits: int = 2  # candidates refitted in full per round
     max_iter: int = 12
     n_library: int = 9  # the effect library's size (alpha is shared out as alpha * n_library / n_candidates)
 
@@ -189,6 +194,8 @@ _HINT = {
     "u*q": "lift from pitching at speed (pitch-rate damping growing with speed), which the model lacks",
     "u*r": "lift from turning at speed (yaw-rate damping growing with speed), which the model lacks",
     "u|u|": "a force growing with the square of the speed: hull camber, a bent fin or strut",
+    "u": "a force proportional to the speed: over the recorded speeds a (near-linear) speed-dependent force such as "
+         "a bent fin, a strut or hull camber",
     "z": "a force changing with depth (hull compression, water density), not of the library's form",
     "1": "a constant force or moment: a trim or buoyancy-distribution error, or a bent fin at rest",
     "T_port": "a force tied to the port thruster: thruster misalignment or thrust-induced flow",
@@ -282,9 +289,10 @@ def propose_terms(
 
     ``current`` is the diagnosis's final model; ``dofs`` the DOFs of its unexplained residuals (default: every
     measured one); ``hold_idx``/``windows``/``veto`` its held-out set, scoring windows and whether the held-out
-    veto applies; ``prior`` the prior (thesis) coefficients: as for the effects, the candidate fits start from
-    them (plus the effects accepted so far) while the model holds no effect or term yet, not from the baseline's
-    optimum, whose coefficients have absorbed part of the missing force. Returns (proposed entries for
+    veto applies. The candidate fits start from the current model's values with the term at 0; with ``prior``
+    (the prior coefficients) they start from it instead while the model holds no effect or term yet, as the
+    effects' fits do (the diagnosis does not pass it: on the campaigns tried the screen at the prior start, whose
+    residual is large, ranked the wrong terms first). Returns (proposed entries for
     diagnosis.json, notes on what was tried and why it failed).
     """
     from .diagnose import _holdout_chi2, _stats
@@ -409,7 +417,7 @@ def propose_terms(
     overall["holdout_improvement"] = (1 - h[1] / h[0]) if h[0] > 0 and math.isfinite(h[1]) else -math.inf
     overall["chi2_per_sample_by_channel"] = _channel_chi2(current, model)
     overall["candidates_screened"] = len(keys)
-    entries = []
+    entries: list[dict[str, Any]] = []
     for k in accepted:
         e = est[f"{TERMS}.{k}"]
         entries.append({"term": k, "dof": _DOF_NAME[k[0]], "coefficient": e.value, "ci": e.ci,
@@ -418,8 +426,9 @@ def propose_terms(
     _, eff_with = model.coefficients_effects()
     out = []
     for ent in entries:
-        out.append({**ent, "evidence": {"added": rounds.get(ent["term"], {}), "all_proposed_terms": overall},
-                    "explanation": words[ent["term"]], "model_effects": eff_with.as_dict()})
+        key = str(ent["term"])
+        out.append({**ent, "evidence": {"added": rounds.get(key, {}), "all_proposed_terms": overall},
+                    "explanation": words[key], "model_effects": eff_with.as_dict()})
     return out, notes
 
 
