@@ -209,7 +209,10 @@ def main() -> None:
                 if line.strip()])
         return
     jobs = plan(args.n, args.clean, not args.no_pair, args.seed)[k::m]
-    results = []
+    # resume: campaigns already in this part's results file are not run again
+    results = [json.loads(line) for line in log.read_text().splitlines() if line.strip()] if log.exists() else []
+    done = {(r["kind"], r["seed"]) for r in results}
+    jobs = [j for j in jobs if (j["kind"], j["seed"]) not in done]
     for i, job in enumerate(jobs):
         with tempfile.TemporaryDirectory(prefix="camp_") as tmp:
             try:
