@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # Set-up on a fresh machine: a virtual environment in .venv with the package (editable) and everything the
 # demo and the tests need. Idempotent. PyTorch is pinned to the CPU build (2.13.0), which this machine kind
-# installs from local disk; an unpinned torch would pull a multi-GB CUDA build. Chromium (Debian's package)
-# is what the browser tests and scripts/screenshots.py drive; it is installed when missing and apt-get can.
+# installs from local disk; an unpinned torch would pull a multi-GB CUDA build. Chromium, which the browser
+# tests and scripts/screenshots.py drive, is installed by scripts/chromium.sh (run by scripts/test.sh).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=${PYTHON:-python3}
@@ -18,14 +18,4 @@ step "installing PyTorch 2.13.0 (CPU build)"
 python -m pip install --quiet "torch==2.13.0"
 step "installing autolycus-mj (editable) with the rl, test, sweep and shots extras"
 python -m pip install --quiet -e ".[rl,test,sweep,shots]"
-if ! command -v chromium >/dev/null 2>&1; then
-    if command -v apt-get >/dev/null 2>&1 && [ "$(id -u)" = 0 ]; then
-        step "installing Chromium (apt-get install -y chromium) for the browser tests and screenshots"
-        { timeout 900 apt-get install -y chromium >/dev/null 2>&1 || { timeout 300 apt-get update >/dev/null 2>&1 \
-            && timeout 900 apt-get install -y chromium >/dev/null 2>&1; }; } \
-            || step "Chromium not installed: the browser tests will be skipped"
-    else
-        step "Chromium not found (apt-get install -y chromium as root): the browser tests will be skipped"
-    fi
-fi
 step "done"

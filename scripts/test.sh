@@ -3,6 +3,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
+bash scripts/chromium.sh
 . .venv/bin/activate
 ruff check autolycus_mj envs training tests bench
 python -m pytest -q -rs --durations=15 "$@"
