@@ -14,12 +14,14 @@ output that would replace one of the command's inputs is an :class:`OutputPathEr
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 import re
 import tempfile
 import time
 from collections.abc import Iterable, Iterator
 from pathlib import Path
+from typing import Any
 
 __all__ = [
     "OutputPathError",
@@ -77,6 +79,24 @@ def atomic_write_text(path: str | Path, text: str) -> None:
 # .STEM.PID.XXXXXXXX.tmp.SUFFIX (this module) or .STEM.XXXXXXXX.tmp.SUFFIX (older versions, no pid)
 _TEMP = re.compile(r"^\..*?(?:\.(?P<pid>\d+))?\.[A-Za-z0-9_]{8}\.tmp(?:\.[^.]+)?$")
 _OLD_TEMP_AGE = 3600.0  # s: a temporary file without a pid is removed once it is this old
+
+
+def json_default(o: Any) -> Any:
+    """``json.dumps(default=...)`` for numpy arrays and scalars and paths; anything else is an error."""
+    import numpy as np
+
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, Path):
+        return str(o)
+    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
+
+
+def atomic_write_json(path: str | Path, data: Any) -> None:
+    """``data`` as indented JSON (numpy values converted by :func:`json_default`), written atomically."""
+    atomic_write_text(path, json.dumps(data, indent=2, default=json_default) + "\n")
 
 
 def _alive(pid: int) -> bool:

@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from .atomic import atomic_write_bytes, atomic_write_text
+from .atomic import atomic_write_bytes, atomic_write_text, json_default
 from .vehicle import THRUST_TOLERANCE, Vehicle
 
 __all__ = [
@@ -165,7 +165,7 @@ class Recording:
             lines.append(",".join("" if not math.isfinite(v) else repr(float(v)) for v in row))
         atomic_write_text(path, "\n".join(lines) + "\n")
         if sidecar and self.meta:
-            atomic_write_text(path.with_suffix(".json"), json.dumps(self.meta, indent=2, default=_json_default))
+            atomic_write_text(path.with_suffix(".json"), json.dumps(self.meta, indent=2, default=json_default))
         return path
 
     def to_parquet(self, path: str | Path, *, sidecar: bool = True) -> Path:
@@ -180,7 +180,7 @@ class Recording:
         pq.write_table(table, buf)
         atomic_write_bytes(path, buf.getvalue())
         if sidecar and self.meta:
-            atomic_write_text(path.with_suffix(".json"), json.dumps(self.meta, indent=2, default=_json_default))
+            atomic_write_text(path.with_suffix(".json"), json.dumps(self.meta, indent=2, default=json_default))
         return path
 
     def save(self, path: str | Path) -> Path:
@@ -192,12 +192,6 @@ class Recording:
         raise RecordingError(f"{path}: unsupported recording suffix {path.suffix!r} (use .csv or .parquet)")
 
 
-def _json_default(o: Any) -> Any:
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, np.generic):
-        return o.item()
-    raise TypeError(f"cannot serialise {type(o).__name__}")
 
 
 # ---------------------------------------------------------------------- reading

@@ -913,7 +913,7 @@ def write_bag(rec: Recording, path: str | Path) -> Path:
                                                     data_offset=0)
     layout_ext = T["std_msgs/msg/MultiArrayLayout"](
         dim=[dim(label=",".join(extra_names), size=len(extra_names), stride=len(extra_names))], data_offset=0)
-    from .recording import _json_default
+    from .atomic import json_default
 
     tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", dir=path.parent if path.parent.exists() else None))
     try:
@@ -925,7 +925,7 @@ def write_bag(rec: Recording, path: str | Path) -> Path:
             c_eul = w.add_connection(EULER_TOPIC, "geometry_msgs/msg/Vector3Stamped", typestore=ts)
             c_ext = (w.add_connection(EXTRA_TOPIC, "std_msgs/msg/Float64MultiArray", typestore=ts)
                      if extra_names else None)
-            text = json.dumps(info, default=_json_default)
+            text = json.dumps(info, default=json_default)
             w.write(c_meta, int(t_ns[0]), ts.serialize_cdr(T["std_msgs/msg/String"](data=text), "std_msgs/msg/String"))
             eul = np.stack([ch("phi"), ch("theta"), ch("psi")], axis=-1)
             extra = np.column_stack([rec.extra[k] for k in extra_names]) if extra_names else None

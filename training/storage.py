@@ -38,7 +38,7 @@ from typing import Any
 
 import numpy as np
 
-from autolycus_mj.atomic import atomic_output, atomic_write_text
+from autolycus_mj.atomic import atomic_output, atomic_write_json
 
 __all__ = [
     "FORMAT",
@@ -120,18 +120,10 @@ def sha256_file(path: str | Path) -> str:
     return h.hexdigest()
 
 
-def _json_default(o: Any) -> Any:
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, np.generic):
-        return o.item()
-    if isinstance(o, Path):
-        return str(o)
-    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
 
 
 def write_json(path: Path, data: Any) -> None:
-    atomic_write_text(path, json.dumps(data, indent=2, default=_json_default) + "\n")
+    atomic_write_json(path, data)
 
 
 def _read_json(path: Path, what: str) -> Any:

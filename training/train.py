@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import json
 import os
 import platform
 import secrets
@@ -39,7 +38,7 @@ from typing import Any
 
 import numpy as np
 
-from autolycus_mj.atomic import atomic_write_text
+from autolycus_mj.atomic import atomic_write_json
 
 from . import storage
 from .config import EVAL_SEED_BASE, MAX_TRAIN_SEED, TrainConfig
@@ -71,21 +70,6 @@ class TrainResult:
 
 
 # ----------------------------------------------------------------------------------------------------- files
-
-
-def atomic_write_json(path: str | Path, data: Any) -> None:
-    """Write ``data`` as JSON to ``path`` through a temporary file in the same folder and ``os.replace``."""
-    atomic_write_text(path, json.dumps(data, indent=2, default=_json_default) + "\n")
-
-
-def _json_default(o: Any) -> Any:
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, np.generic):
-        return o.item()
-    if isinstance(o, Path):
-        return str(o)
-    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
 
 
 def _save_policy(model: Any, path: Path, cfg: TrainConfig, kind: str) -> None:
