@@ -57,8 +57,15 @@ def _campaign(tmp_path, effects=None, **kw):
     return camp
 
 
+# in the default run: the demo's effect (depth-dependent buoyancy, "real" channels) and a thrust-chain effect
+# with the full navigation set; the rest of the matrix is marked "campaign" (CI time, see scripts/test.sh)
+DEFAULT_RUN = ("buoyancy_depth", "thruster_deadtime")
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize("name", list(CASES))
+@pytest.mark.parametrize(
+    "name", [n if n in DEFAULT_RUN else pytest.param(n, marks=pytest.mark.campaign) for n in CASES]
+)
 def test_concealed_effect_is_named_first(name, tmp_path):
     spec, truth, chans = CASES[name]
     camp = _campaign(tmp_path, spec, channels=chans, seed=5)
@@ -79,7 +86,7 @@ def test_concealed_effect_is_named_first(name, tmp_path):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("coefficient_error", [0.0, 0.1])
+@pytest.mark.parametrize("coefficient_error", [pytest.param(0.0, marks=pytest.mark.campaign), 0.1])
 def test_clean_campaign_claims_nothing(coefficient_error, tmp_path):
     """No effect in the truth: nothing named, also when the truth's coefficients and inertias are 5-10 % off
     the model's (the baseline refits what the data excite)."""
@@ -101,6 +108,7 @@ def test_clean_campaign_claims_nothing(coefficient_error, tmp_path):
 
 
 @pytest.mark.slow
+@pytest.mark.campaign
 def test_two_concealed_effects_are_both_found(tmp_path):
     camp = _campaign(tmp_path, "buoyancy_depth:dB_dz=0.2,z0=1.5;thruster_lag:tau=0.8", channels="real", seed=7)
     d = diagnose(camp.recordings, holdout=camp.holdout, report=False)
