@@ -17,7 +17,7 @@ from __future__ import annotations
 import json
 import math
 import time
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -637,6 +637,14 @@ def _effective_gain(current: _Model, pred: np.ndarray | None) -> float:
 
 
 # ---------------------------------------------------------------------- the public function
+def _round_entry(name: str, ev: Mapping[str, Any]) -> str:
+    """One candidate in a round's progress line: its chi^2 reduction (``*`` accepted) or that it was screened out."""
+    st = ev["stats"]
+    if st.get("screened_out"):
+        return f"{name} screened out"
+    return f"{name} dchi2={st.get('delta_chi2', math.nan):.0f}{'*' if ev['accept'] else ''}"
+
+
 def diagnose(
     recordings: Sequence[Recording | str | Path],
     *,
@@ -836,7 +844,10 @@ def diagnose(
                             "parameters": {}, "ci": {}, "significant": [], "accept": False, "warnings": [],
                             "reason": (f"screened out: the linearised refit predicts an effective chi^2 "
                                        f"improvement of {eff_gain[n]:.1f} (raw {g:.1f}), too small to be "
-                                       f"significant (< {crit.screen_chi2:g}) or far below the best candidate's")}
+                                       f"significant (< {crit.screen_chi2:g}) or far below the best candidate's"
+                                       if eff_gain[n] > 0 else
+                                       f"screened out: the linearised refit predicts no improvement (the "
+                                       f"effective chi^2 would change by {-eff_gain[n]:+.1f}, raw {-g:+.1f})")}
             else:
                 evals[n]["stats"]["predicted_delta_chi2"] = g
         last_eval = evals
@@ -847,8 +858,7 @@ def diagnose(
             "candidates": {n: {**{k: v for k, v in e["stats"].items()}, "accepted": e["accept"],
                                "parameters": e["parameters"]} for n, e in evals.items()},
         })
-        log(f"round {rnd + 1}: " + ", ".join(f"{n} dchi2={evals[n]['stats'].get('delta_chi2', math.nan):.0f}"
-                                             f"{'*' if evals[n]['accept'] else ''}" for n in evals))
+        log(f"round {rnd + 1}: " + ", ".join(_round_entry(n, evals[n]) for n in evals) + " (* = accepted)")
         if not ranked:
             break
         top = ranked[0]
