@@ -452,7 +452,11 @@ def _locate(ev: Evaluator, model: _Model, states: dict[int, np.ndarray | None], 
                 continue
             a, bq = float(np.mean(v[hi])), float(np.mean(v[lo]))
             shown = math.degrees(thr) if k == "turning" else thr
-            table[k] = {"threshold": thr, "above": descr[k][0].format(shown), "below": descr[k][1].format(shown),
+            above_w, below_w = descr[k][0].format(shown), descr[k][1].format(shown)
+            if k in ("fast", "turning") and abs(shown) < (0.005 if k == "fast" else 0.05):
+                # a threshold that prints as zero: say what it means ("faster than 0.00 m/s" reads as nonsense)
+                above_w, below_w = ("moving", "at rest") if k == "fast" else ("turning", "not turning")
+            table[k] = {"threshold": thr, "above": above_w, "below": below_w,
                         "chi2_per_sample_above": a, "chi2_per_sample_below": bq}
         if table:
             k = max(table, key=lambda q: max(table[q]["chi2_per_sample_above"], table[q]["chi2_per_sample_below"])

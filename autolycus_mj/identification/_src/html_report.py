@@ -215,7 +215,7 @@ def _effects_section(diag: Diagnosis) -> str:
         frac = ev.get("fraction_of_misfit_explained")
         rows.append([str(k), f"<b>{_e(e['name'])}</b>", _e(e["explanation"]), params,
                      f"{_num(ev['chi2_before'], 4)} → {_num(ev['chi2_after'], 4)}", _num(ev["p_value"], 2),
-                     _num(ev["delta_bic"], 3), "–" if frac is None else f"{100 * frac:.0f} %",
+                     _num(ev["delta_bic"], 3), "–" if frac is None else f"{100 * min(frac, 1.0):.0f} %",
                      _e(", ".join(e.get("undecided_with") or [])) or "–"])
     return _table(["#", "effect", "what it means", "parameters (95 % CI)", "chi² before → after", "F-test p",
                    "ΔBIC", "misfit removed", "undecided against"], rows, num={4, 5, 6, 7})

@@ -175,7 +175,9 @@ def write_report(diag: Diagnosis, out: Path) -> None:
             L.append(f"   Evidence: chi^2 {ev_['chi2_before']:.0f} -> {ev_['chi2_after']:.0f} "
                      f"(N = {ev_['n_residuals']}, effective {ev_['n_effective']:.0f}), F-test p = "
                      f"{ev_['p_value']:.2g}, delta BIC = {ev_['delta_bic']:.0f}, "
-                     f"{ev_['fraction_of_misfit_explained']:.0%} of the misfit removed.")
+                     + (f"{ev_['fraction_of_misfit_explained']:.0%} of the excess misfit removed."
+                        if ev_["fraction_of_misfit_explained"] < 1 else
+                        "all of the excess misfit removed (the fit reaches the noise level)."))
             ps = ", ".join(f"{p} = {_fmt(v, 4)}" + (f" ± {_fmt(e['ci'].get(p), 2)}" if e["ci"].get(p) else "")
                            for p, v in e["parameters"].items())
             L.append(f"   Parameters (95 % CI): {ps}.")
