@@ -168,17 +168,18 @@ def test_candidate_keys_and_words() -> None:
 
 
 @pytest.mark.slow
-def test_concealed_pitch_moment_is_proposed_as_a_speed_term() -> None:
-    """A bent-fin pitch moment M = 1.0 u|u| N m (outside the effect library, added by the synth's separate numpy
-    force path): the diagnosis (library search off, to keep the test within a few minutes) proposes a pitch moment
+def test_concealed_pitch_moment_is_proposed_as_a_speed_term(tmp_path) -> None:
+    """A bent-fin pitch moment M = 1.0 u|u| N m (outside the effect library; the campaign from the independent
+    truth, autolycus_mj.truth, sidecars holding only the ballast): the diagnosis (library search off, to keep the test within a few minutes) proposes a pitch moment
     in the speed, whose moment at the recorded speeds matches the concealed one within 25 %."""
-    from autolycus_mj.identification import diagnose, synthesize_campaign
+    from autolycus_mj.identification import diagnose
+    from autolycus_mj.truth import campaign
 
-    camp = synthesize_campaign(None, seed=8, unknown="bent_fin_pitch:k=1.0")
+    camp = campaign(tmp_path / "camp", unknown={"bent_fin": {"Muu": 1.0}}, channels="nav", seed=8)
     d = diagnose(camp.recordings, holdout=camp.holdout, report=False, candidates=())
     pitch = [p for p in d.proposed if p["dof"] == "pitch"]
     if not pitch:
-        # measured (seed 8, diagnosis of 15 Dec 12:00): the search refits M_u|u| = 1.001 (the concealed term and
+        # measured on the project's own synth campaign (seed 8, 15 Dec 12:00; the truth campaign now passes): the search refits M_u|u| = 1.001 (the concealed term and
         # value) but the held-out veto rejects it (held-out free-run chi^2 +27 %, with the held-out starts estimated
         # per model); an earlier revision of the diagnosis accepted M_u = 0.200 instead. The search itself must
         # still have found a pitch moment in the speed with the right size:
@@ -192,7 +193,10 @@ def test_concealed_pitch_moment_is_proposed_as_a_speed_term() -> None:
     p = pitch[0]
     assert p["feature"] in {"u|u|", "u"}, p
     assert p["ci"] is not None and p["ci"] < 0.2 * abs(p["coefficient"])
-    u = np.concatenate([r.channels["u"] for r in camp.recordings])
+    from autolycus_mj.recording import read_recording
+
+    u = np.concatenate([read_recording(r)["u"] for r in camp.recordings])
+    u = u[np.isfinite(u)]
     truth = u * np.abs(u)
     got = p["coefficient"] * (u * np.abs(u) if p["feature"] == "u|u|" else u)
     ratio = float(np.sqrt(np.mean(got**2)) / np.sqrt(np.mean(truth**2)))
@@ -203,9 +207,10 @@ def test_concealed_pitch_moment_is_proposed_as_a_speed_term() -> None:
 
 
 @pytest.mark.slow
-def test_clean_campaign_gets_no_proposed_term() -> None:
-    from autolycus_mj.identification import diagnose, synthesize_campaign
+def test_clean_campaign_gets_no_proposed_term(tmp_path) -> None:
+    from autolycus_mj.identification import diagnose
+    from autolycus_mj.truth import campaign
 
-    camp = synthesize_campaign(None, seed=5)
+    camp = campaign(tmp_path / "camp", channels="nav", seed=5)
     d = diagnose(camp.recordings, holdout=camp.holdout, report=False, candidates=())
     assert d.proposed == [], [(p["term"], p["coefficient"]) for p in d.proposed]
