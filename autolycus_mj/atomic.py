@@ -14,6 +14,7 @@ output that would replace one of the command's inputs is an :class:`OutputPathEr
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import json
 import os
 import re
@@ -79,6 +80,15 @@ def atomic_write_text(path: str | Path, text: str) -> None:
 # .STEM.PID.XXXXXXXX.tmp.SUFFIX (this module) or .STEM.XXXXXXXX.tmp.SUFFIX (older versions, no pid)
 _TEMP = re.compile(r"^\..*?(?:\.(?P<pid>\d+))?\.[A-Za-z0-9_]{8}\.tmp(?:\.[^.]+)?$")
 _OLD_TEMP_AGE = 3600.0  # s: a temporary file without a pid is removed once it is this old
+
+
+def sha256_file(path: str | Path) -> str:
+    """SHA-256 of a file's bytes, read in 1 MiB blocks."""
+    h = hashlib.sha256()
+    with Path(path).open("rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
 
 
 def json_default(o: Any) -> Any:

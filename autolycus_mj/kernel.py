@@ -41,6 +41,7 @@ import mujoco
 import numpy as np
 
 from . import force_terms
+from .atomic import sha256_file
 from .hydrodynamics import HydroParams
 
 __all__ = [
@@ -178,12 +179,6 @@ def _private_folder(path: Path) -> str | None:
     return why
 
 
-def _sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for chunk in iter(lambda: fh.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
 
 
 def _record_path(lib: Path) -> Path:
@@ -202,7 +197,7 @@ def _verified(lib: Path) -> str | None:
     except (OSError, ValueError) as exc:
         return f"{_record_path(lib)}: unreadable build record ({exc})"
     want = rec.get("sha256") if isinstance(rec, dict) else None
-    got = _sha256(lib)
+    got = sha256_file(lib)
     if want != got:
         return f"{lib}: SHA-256 {got[:16]}... differs from the build record's {str(want)[:16]}..."
     return None
@@ -240,7 +235,7 @@ def _build(cc: str, out: Path) -> None:
         if res.returncode != 0:
             raise RuntimeError(f"`{' '.join(cmd)}` failed ({res.returncode}): {res.stderr.strip()[:2000]}")
         os.chmod(tmp, 0o700)  # owner only: nobody else may write what this process will load
-        record = {"sha256": _sha256(Path(tmp)), "source_sha256": hashlib.sha256(SOURCE.read_bytes()).hexdigest(),
+        record = {"sha256": sha256_file(tmp), "source_sha256": hashlib.sha256(SOURCE.read_bytes()).hexdigest(),
                   "cc": cc, "cflags": list(CFLAGS), "abi": ABI}
         with open(os.open(rec_tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600), "w", encoding="utf-8") as fh:
             json.dump(record, fh, indent=1)

@@ -69,7 +69,7 @@ def test_planted_library_in_world_writable_cache_is_not_loaded(tmp_path: Path) -
     cache = tmp_path / "shared-cache"
     lib = _plant(cache, tmp_path)
     # a forged build record beside it does not help: the folder itself is writable by others
-    lib.with_name(lib.name + ".json").write_text(json.dumps({"sha256": kernel._sha256(lib)}))
+    lib.with_name(lib.name + ".json").write_text(json.dumps({"sha256": kernel.sha256_file(lib)}))
     os.chmod(cache, 0o777)
     os.chmod(lib, 0o777)
     marker = tmp_path / "marker"

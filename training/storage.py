@@ -25,7 +25,6 @@ the functions that need them.
 from __future__ import annotations
 
 import contextlib
-import hashlib
 import json
 import math
 import os
@@ -38,7 +37,7 @@ from typing import Any
 
 import numpy as np
 
-from autolycus_mj.atomic import atomic_output, atomic_write_json
+from autolycus_mj.atomic import atomic_output, atomic_write_json, sha256_file
 
 __all__ = [
     "FORMAT",
@@ -112,12 +111,6 @@ class RunBusyError(RunFolderError):
 # --------------------------------------------------------------------------------------------- hashing, json
 
 
-def sha256_file(path: str | Path) -> str:
-    h = hashlib.sha256()
-    with Path(path).open("rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
 
 
 
