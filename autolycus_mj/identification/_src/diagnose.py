@@ -490,6 +490,20 @@ def _features(s: np.ndarray, cmd: np.ndarray) -> dict[str, np.ndarray]:
     }
 
 
+def correlates(ys: Sequence[np.ndarray], fs: Sequence[dict[str, np.ndarray]]) -> list[tuple[str, float]]:
+    """Correlation of a residual (pieces ``ys``, one per recording) with each signal of ``fs`` (the same pieces'
+    :func:`_features`), strongest first; signals with < 10 finite pairs or no variation are left out."""
+    y = np.concatenate(ys)
+    corr = {}
+    for k in fs[0]:
+        x = np.concatenate([f[k] for f in fs])
+        ok = np.isfinite(x) & np.isfinite(y)
+        if ok.sum() < 10 or np.std(x[ok]) < 1e-12 or np.std(y[ok]) < 1e-15:
+            continue
+        corr[k] = float(np.corrcoef(x[ok], y[ok])[0, 1])
+    return sorted(corr.items(), key=lambda kv: -abs(kv[1]))
+
+
 def _unexplained(ev: Evaluator, model: _Model, free: dict[int, np.ndarray | None], crit: Criteria) -> list[dict]:
     prob, r = model.problem, model.result.r
     if r is None:
@@ -531,15 +545,8 @@ def _unexplained(ev: Evaluator, model: _Model, free: dict[int, np.ndarray | None
             fs.append(_features(s[m], p.cmd[m]))
         if not ys:
             continue
-        y = np.concatenate(ys)
-        corr = {}
-        for k in fs[0]:
-            x = np.concatenate([f[k] for f in fs])
-            ok = np.isfinite(x) & np.isfinite(y)
-            if ok.sum() < 10 or np.std(x[ok]) < 1e-12 or np.std(y[ok]) < 1e-15:
-                continue
-            corr[k] = float(np.corrcoef(x[ok], y[ok])[0, 1])
-        top = sorted(corr, key=lambda k: -abs(corr[k]))[:4]
+        corr = dict(correlates(ys, fs))
+        top = list(corr)[:4]
         sig = np.mean([ev.recs[b.rec].sigma[ch] for b in bl])
         rms = math.sqrt(ratio) * sig
         sc = display_scale(ch)

@@ -146,7 +146,7 @@ def _mismatch_map(diag: Diagnosis) -> str | None:
 
 def _correlates(diag: Diagnosis, top: int = 4) -> list[tuple[str, float, list[tuple[str, float]]]]:
     """What the baseline (free-run) residual of each channel follows: the signals with the largest |r|."""
-    from .diagnose import _features
+    from .diagnose import _features, correlates
 
     pl = diag._plots
     ev = pl["ev"]
@@ -177,16 +177,8 @@ def _correlates(diag: Diagnosis, top: int = 4) -> list[tuple[str, float, list[tu
         if not ys:
             continue
         y = np.concatenate(ys)
-        corr = {}
-        for name in fs[0]:
-            x = np.concatenate([f[name] for f in fs])
-            ok = np.isfinite(x) & np.isfinite(y)
-            if ok.sum() < 10 or np.std(x[ok]) < 1e-12 or np.std(y[ok]) < 1e-15:
-                continue
-            corr[name] = float(np.corrcoef(x[ok], y[ok])[0, 1])
-        best = sorted(corr, key=lambda n: -abs(corr[n]))[:top]
         rms = float(np.sqrt(np.mean(y**2)))
-        out.append((ch, rms, [(n, corr[n]) for n in best]))
+        out.append((ch, rms, correlates(ys, fs)[:top]))
     return out
 
 
