@@ -28,6 +28,8 @@ from autolycus_mj.effects import Effects
 from autolycus_mj.simulator import SimulationDiverged, Simulator
 from autolycus_mj.vehicle import NEGATIVE_COEFFICIENTS, Coefficients, Vehicle, load_vehicle
 
+from .plant import Plant, sample_effects, task_vehicle
+
 __all__ = [
     "NOISE_CHANNELS",
     "OBS_NOISE_STD",
@@ -116,7 +118,11 @@ class TaskCore:
     """A task over N vehicles in one :class:`Simulator`, vectorised: reset (per vehicle), step, observe, reward.
 
     Subclasses define the task: :attr:`OBS_NAMES`, :attr:`REWARD_TERMS`, :meth:`_sample_targets`,
-    :meth:`_task_obs` and :meth:`_get_rew`. All keyword arguments are the env's (see the task docstrings).
+    :meth:`_task_obs` and :meth:`_get_rew`. All keyword arguments are the env's (see the task docstrings). The
+    vehicle can come from a file: ``plant=`` a diagnosis.json or truth file (:mod:`autolycus_mj.envs.plant`;
+    ``plant_sha256`` refuses a changed file), with ``plant_randomize=True`` drawing each named effect's parameters
+    per episode from its confidence interval; ``effect_ranges={effect: {parameter: [low, high]}}`` does the same
+    for any effects.
     """
 
     OBS_NAMES: ClassVar[tuple[str, ...]] = ()
@@ -128,7 +134,7 @@ class TaskCore:
         self,
         n: int = 1,
         *,
-        coefficients: str | Coefficients = "final",
+        coefficients: str | Coefficients | Mapping[str, float] = "final",
         randomize: bool = False,
         obs_noise: float | None = None,
         ballast: float | None = None,
@@ -152,6 +158,11 @@ class TaskCore:
         termination_penalty: float = 100.0,
         vehicle: Vehicle | None = None,
         actuation: str = "symmetric",
+        plant: str | Plant | None = None,
+        plant_sha256: str | None = None,
+        plant_randomize: bool = False,
+        plant_missing_ci: str = "raise",
+        effect_ranges: Mapping[str, Mapping[str, Sequence[float]]] | None = None,
         **task_kwargs: Any,
     ) -> None:
         if actuation not in ACTUATIONS:
@@ -174,12 +185,14 @@ class TaskCore:
             raise ValueError(f"obs_noise must be None or a finite number >= 0, got {obs_noise}")
         self.n = int(n)
         self.vehicle = vehicle if vehicle is not None else load_vehicle()
-        if isinstance(effects, Mapping):
-            effects = Effects.from_dict(effects)
-        self.base_effects: Effects = effects if effects is not None else Effects()
-        self.nominal_coefficients = (
-            self.vehicle.coefficients(coefficients) if isinstance(coefficients, str) else coefficients
+        # a plant file (envs/plant.py) gives coefficients, effects, ballast and (plant_randomize) effect ranges
+        coef, eff, ballast, self.effect_ranges, self.plant = task_vehicle(
+            self.vehicle, plant=plant, plant_sha256=plant_sha256, plant_randomize=plant_randomize,
+            plant_missing_ci=plant_missing_ci, coefficients=coefficients, effects=effects, ballast=ballast,
+            randomize=randomize, effect_ranges=effect_ranges,
         )
+        self.base_effects: Effects = eff
+        self.nominal_coefficients = coef
         self.nominal_ballast = float(self.vehicle.ballast if ballast is None else ballast)
         self.randomize = bool(randomize)
         self.obs_noise = obs_noise
@@ -290,6 +303,10 @@ class TaskCore:
                 changed = True
             else:
                 scale = 0.0 if self.obs_noise is None else self.obs_noise
+            if self.effect_ranges:  # after the randomize draws: the ranged parameters replace their values
+                self.effects[i] = sample_effects(rng, self.effects[i] if self.randomize else self.base_effects,
+                                                 self.effect_ranges)
+                changed = True
             self.noise_scale[i] = scale
             z0 = rng.uniform(lo, hi)
             att = rng.uniform(-3.0 * DEG, 3.0 * DEG, size=2)

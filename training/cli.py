@@ -32,6 +32,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="replace a finished run in --out (and an existing --export file)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--export", type=Path, help="also export the trained policy as FILE.json + FILE.safetensors")
+    p.add_argument("--vehicle", type=Path, metavar="DIAGNOSIS.json",
+                   help="train on the fitted vehicle of a diagnosis.json (or a truth file), each named effect's "
+                   "parameters drawn per episode from its confidence interval; replaces randomize (the file's path "
+                   "and SHA-256 go into config.json and the policy's provenance; envs/plant.py)")
+    p.add_argument("--missing-ci", choices=("raise", "point"), default="raise",
+                   help="with --vehicle: a named parameter without a confidence interval is refused (raise, the "
+                   "default) or held at its fitted value (point)")
     p.add_argument("--debug", action="store_true", help="show tracebacks")
     p.set_defaults(func=_train)
 
@@ -48,9 +55,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    "the same option)")
     c.add_argument("--episodes", type=int, default=100, help="held-out episodes per policy (default 100)")
     c.add_argument("--seed-base", type=int, help="first episode seed (default: the test range, see config.py)")
-    c.add_argument("--randomize", action=argparse.BooleanOptionalAction, default=True,
+    c.add_argument("--randomize", action=argparse.BooleanOptionalAction, default=None,
                    help="randomised vehicles (coefficients, ballast, thruster gains, sensor noise), the default as "
-                   "in `evaluate`; --no-randomize for the nominal vehicle")
+                   "in `evaluate`; --no-randomize for the nominal vehicle (off with --plant)")
+    c.add_argument("--plant", type=Path, metavar="FILE",
+                   help="evaluate on the vehicle of a truth file or diagnosis.json (its effects, sensor noise scale "
+                   "1; envs/plant.py), e.g. one a controller was not trained on")
     c.add_argument("--json", type=Path, help="write the results as JSON")
     c.add_argument("--plot", type=Path, help="write a PNG: error distribution per policy + one example episode")
     c.add_argument("--debug", action="store_true", help="show tracebacks")
@@ -80,9 +90,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def _train(args: argparse.Namespace) -> int:
     from .config import resolve_config
 
-    cfg = resolve_config(
-        args.env, args.config, {"total_timesteps": args.timesteps, "seed": args.seed, "n_envs": args.n_envs}
-    )
+    vehicle_kw = None
+    if args.vehicle is not None:
+        from autolycus_mj.envs.plant import plant_env_kwargs
+
+        vehicle_kw, plant = plant_env_kwargs(args.vehicle, randomize_effects=True, missing_ci=args.missing_ci)
+        print(f"training on the vehicle of {plant.describe()}")
+    cfg = resolve_config(args.env, args.config, {"total_timesteps": args.timesteps, "seed": args.seed,
+                                                 "n_envs": args.n_envs, "env_kwargs": vehicle_kw})
     out = args.out or Path("runs") / f"{args.env.lower().replace('/', '-')}-{time.strftime('%Y%m%d-%H%M%S')}"
     from .storage import check_output_dir, check_output_file, spec_paths
 
@@ -147,8 +162,15 @@ def _compare(args: argparse.Namespace) -> int:
     check_env_id(args.env)
     if args.episodes < 1:
         raise ValueError(f"--episodes must be >= 1, got {args.episodes}")
-    _check_report_paths([p for p in (args.json, args.plot) if p is not None], args.policies)
-    env_kwargs = {"randomize": bool(args.randomize)}
+    _check_report_paths([p for p in (args.json, args.plot) if p is not None],
+                        [*args.policies, *([str(args.plant)] if args.plant is not None else [])])
+    env_kwargs = {"randomize": bool(args.randomize if args.randomize is not None else args.plant is None)}
+    if args.plant is not None:
+        from autolycus_mj.envs.plant import plant_env_kwargs
+
+        plant_kw, plant = plant_env_kwargs(args.plant)
+        env_kwargs = {**plant_kw, **({"randomize": True} if args.randomize else {})}  # --randomize: refused there
+        print(f"plant: {plant.describe()}")
     seed_base = TEST_SEED_BASE if args.seed_base is None else args.seed_base
     results = compare(args.env, args.policies, args.episodes, seed_base=seed_base, env_kwargs=env_kwargs)
     print(format_table(results))

@@ -323,10 +323,22 @@ def save_policy(
         "weights": {"file": weights_path.name, "sha256": sha256_file(weights_path),
                     "bytes": weights_path.stat().st_size,
                     "tensors": {k: list(v.shape) for k, v in tensors.items()}},
-        "provenance": dict(provenance or {}),
+        "provenance": with_vehicle_file(provenance),
     }
     write_json(spec_path, spec)
     return spec
+
+
+def with_vehicle_file(provenance: Mapping[str, Any] | None) -> dict[str, Any]:
+    """``provenance`` plus ``vehicle_file`` ({path, sha256, randomized}) when its config trained on a vehicle file
+    (env kwargs ``plant`` / ``plant_sha256`` / ``plant_randomize``, set by ``train --vehicle``; envs/plant.py)."""
+    prov = dict(provenance or {})
+    cfg = prov.get("config")
+    kw = cfg.get("env_kwargs") if isinstance(cfg, Mapping) else None
+    if isinstance(kw, Mapping) and kw.get("plant") is not None and "vehicle_file" not in prov:
+        prov["vehicle_file"] = {"path": str(kw["plant"]), "sha256": kw.get("plant_sha256"),
+                                "randomized": bool(kw.get("plant_randomize", False))}
+    return prov
 
 
 def read_spec(spec_path: str | Path) -> dict[str, Any]:

@@ -1,0 +1,217 @@
+"""The loop of issue #11 part 2, end to end: diagnose a "real" vehicle, train on what was found, try it on that vehicle.
+
+    python bench/bench_plant_loop.py                       # the depth half, sizes from training/hyperparams.toml
+    python bench/bench_plant_loop.py --timesteps 400000    # smaller training (say so when reporting)
+    python bench/bench_plant_loop.py --out out/plant_loop --json out/plant_loop/result.json
+
+1. **Plant**: thruster lag 0.5 s on every thruster and hull compressibility 0.15 N/m below 4 m
+   (``thruster_lag:tau=0.5;buoyancy_depth:dB_dz=0.15,z0=4``). Its recordings come from the independent truth
+   (``autolycus_mj.truth.campaign``: solve_ivp on its own implementation of the equations; channels u, z, theta,
+   psi at the logger's rates, realistic noise), fitted set and held-out set (surge, descent, depth steps and
+   dive steps, which reach about 5 m); ``truth/truth.json`` is the plant file. No coefficient error: the tasks
+   take their inertias from the MJCF, so a truth with perturbed inertias could not be simulated as the plant
+   (``envs.plant`` refuses it).
+2. **Diagnose** the fitted recordings with the held-out ones (``autolycus_mj.identification.diagnose``, all
+   nine candidates, defaults). What it named, with parameters and CIs, is printed as it is; the loop goes on
+   with whatever it found (named nothing: the diagnosed vehicle is the refitted coefficients alone). A named
+   parameter without a CI is held at its value (``--missing-ci point``), and said so.
+3. **Train** PPO on the diagnosed vehicle: ``autolycus-mj train --env Autolycus-Depth-v0 --vehicle
+   diagnosis.json`` (the depth settings of training/hyperparams.toml; each named effect's parameters drawn per
+   episode from its CI; sensor noise scale 1).
+4. **Retune the PID** on the diagnosed vehicle: a grid over the integrator (gain, limit, window) and the heave
+   rate gain, scored by the mean RMS depth error on validation episodes (seeds ``EVAL_SEED_BASE + k``) of the
+   diagnosed vehicle with its CI randomisation.
+5. **On the plant** (``--plant truth.json``: the simulator with the truth's effects, sensor noise scale 1),
+   ``--episodes`` held-out episodes (seeds ``TEST_SEED_BASE + k``): the shipped PPO (trained on the nominal,
+   randomised vehicle: "nominal PPO"), the diagnosed PPO, the PID as shipped, the retuned PID.
+
+Goal (issue #11): the diagnosed PPO's mean RMS depth error on the plant at most 0.7 x the nominal PPO's, and below
+the retuned PID's. The heading half of the issue (a 0.06 m/s cross current) is not in this bench.
+
+All controllers here are Autolycus-Depth-v0 controllers (the shipped PPO is a v0 policy: +-1.75 N per thruster).
+Timings are wall clock on whatever machine runs this; say which, and how loaded it was.
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import json
+import math
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+ENV_ID = "Autolycus-Depth-v0"
+PLANT_EFFECTS = "thruster_lag:tau=0.5;buoyancy_depth:dB_dz=0.15,z0=4.0"
+MANEUVERS = ("surge", "descent", "depth_steps", "dive_steps")
+# PID retuning grid (PIDDepth keyword arguments; the shipped values are k_i 0.6, i_max 0.6, i_window 0.3, k_w 45)
+PID_GRID: dict[str, tuple[float, ...]] = {
+    "k_i": (0.6, 2.0),
+    "i_max": (0.6, 1.5, 3.0),
+    "i_window": (0.3, 1.0),
+    "k_w": (45.0, 90.0),
+}
+GOAL_CUT = 0.30  # diagnosed PPO at least 30 % below the nominal PPO
+
+
+def _rms(eps: list[dict[str, Any]]) -> float:
+    return float(np.mean([e["rms_error"] for e in eps]))
+
+
+def retune_pid(env_kwargs: dict[str, Any], episodes: int, log: Any) -> tuple[dict[str, float], list[dict[str, Any]]]:
+    """Grid search of :data:`PID_GRID` on validation seeds of the diagnosed vehicle; returns (best kwargs, table)."""
+    from autolycus_mj.envs.controllers import get_policy
+    from autolycus_mj.envs.metrics import evaluate_policy
+    from autolycus_mj.training.config import EVAL_SEED_BASE
+
+    seeds = [EVAL_SEED_BASE + k for k in range(episodes)]
+    rows = []
+    keys = list(PID_GRID)
+    for values in itertools.product(*(PID_GRID[k] for k in keys)):
+        kw = dict(zip(keys, values, strict=True))
+        eps = evaluate_policy(ENV_ID, get_policy("pid", ENV_ID, **kw), seeds=seeds, env_kwargs=env_kwargs, record=0)
+        rows.append({**kw, "rms_error": _rms(eps), "terminated": float(np.mean([e["terminated"] for e in eps]))})
+        log(f"  pid {kw}: RMS {rows[-1]['rms_error']:.4f} m")
+    best = min(rows, key=lambda r: r["rms_error"])
+    return {k: best[k] for k in keys}, rows
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--out", type=Path, default=Path("out/bench_plant_loop"))
+    ap.add_argument("--seed", type=int, default=1, help="campaign seed and training seed")
+    ap.add_argument("--timesteps", type=int, help="PPO timesteps (default: training/hyperparams.toml, 800k for depth)")
+    ap.add_argument("--episodes", type=int, default=100, help="held-out episodes on the plant per controller")
+    ap.add_argument("--tune-episodes", type=int, default=32, help="validation episodes per PID grid point")
+    ap.add_argument("--json", type=Path, help="write the results as JSON")
+    args = ap.parse_args(argv)
+
+    from autolycus_mj.cli import main as cli
+    from autolycus_mj.envs.plant import PlantFileError, load_plant, plant_env_kwargs
+    from autolycus_mj.identification import diagnose
+    from autolycus_mj.training.config import TEST_SEED_BASE
+    from autolycus_mj.training.evaluation import compare
+    from autolycus_mj.training.policies import load_policy
+    from autolycus_mj.truth import campaign
+
+    t_all = time.perf_counter()
+
+    def log(msg: str) -> None:
+        print(f"[{time.perf_counter() - t_all:7.1f} s] {msg}", flush=True)
+
+    out = args.out
+    out.mkdir(parents=True, exist_ok=True)
+    times: dict[str, float] = {}
+
+    # 1. the plant and its recordings (independent truth) ------------------------------------------------------
+    t = time.perf_counter()
+    camp = campaign(out / "campaign", effects=PLANT_EFFECTS, channels="real", seed=args.seed, maneuvers=MANEUVERS,
+                    rates="logger", heading="unwrapped")
+    times["campaign_s"] = time.perf_counter() - t
+    plant = load_plant(camp.truth_path)
+    log(f"plant: {plant.describe()}")
+    log(f"recordings: {[p.name for p in camp.recordings]} + held out {[p.name for p in camp.holdout]}")
+
+    # 2. diagnose ----------------------------------------------------------------------------------------------
+    t = time.perf_counter()
+    diag_dir = out / "diagnosis"
+    d = diagnose(camp.recordings, holdout=camp.holdout, out_dir=diag_dir, report=False, verbose=True)
+    times["diagnosis_s"] = time.perf_counter() - t
+    diag_path = diag_dir / "diagnosis.json"
+    log(f"diagnosis ({times['diagnosis_s']:.0f} s): {d.headline}")
+    for e in d.effects:
+        log(f"  named {e['name']}: parameters {e['parameters']}, 95 % CI half-widths {e['ci']}")
+    truth_named = sorted(plant.effects.values)
+    missed = [n for n in truth_named if n not in d.named]
+    wrong = [n for n in d.named if n not in truth_named]
+    log(f"  the plant has {truth_named}; named {d.named}; missed {missed}; not in the plant {wrong}")
+    missing_ci = "raise"
+    try:
+        diagnosed = load_plant(diag_path)
+    except PlantFileError as exc:
+        if "is null" not in str(exc):
+            raise
+        log(f"  {exc}\n  -> going on with --missing-ci point")
+        missing_ci = "point"
+        diagnosed = load_plant(diag_path, missing_ci=missing_ci)
+    log(f"diagnosed vehicle: {diagnosed.describe()}")
+
+    # 3. train PPO on the diagnosed vehicle --------------------------------------------------------------------
+    t = time.perf_counter()
+    run = out / "ppo_diagnosed"
+    train_args = ["train", "--env", ENV_ID, "--vehicle", str(diag_path), "--missing-ci", missing_ci, "--seed",
+                  str(args.seed), "--out", str(run), "--overwrite", "--no-progress"]
+    if args.timesteps:
+        train_args += ["--timesteps", str(args.timesteps)]
+    log("train: autolycus-mj " + " ".join(train_args))
+    rc = cli(train_args)
+    if rc != 0:
+        log(f"training failed (exit {rc})")
+        return rc
+    times["training_s"] = time.perf_counter() - t
+    meta = json.loads((run / "metadata.json").read_text())
+    log(f"trained {meta['timesteps']} steps in {meta['wall_time_s']:.0f} s")
+
+    # 4. retune the PID on the diagnosed vehicle ---------------------------------------------------------------
+    t = time.perf_counter()
+    diag_kw, _ = plant_env_kwargs(diag_path, randomize_effects=True, missing_ci=missing_ci)
+    best_pid, grid = retune_pid(diag_kw, args.tune_episodes, log)
+    times["pid_tuning_s"] = time.perf_counter() - t
+    log(f"retuned PID ({len(grid)} grid points x {args.tune_episodes} episodes, {times['pid_tuning_s']:.0f} s): "
+        f"{best_pid}")
+
+    # 5. everything on the plant -------------------------------------------------------------------------------
+    t = time.perf_counter()
+    from autolycus_mj.envs.controllers import get_policy
+
+    plant_kw, _ = plant_env_kwargs(camp.truth_path)
+    pols = [("nominal PPO", load_policy("ppo", ENV_ID)), ("diagnosed PPO", load_policy(str(run), ENV_ID)),
+            ("PID (shipped)", get_policy("pid", ENV_ID)), ("PID (retuned)", get_policy("pid", ENV_ID, **best_pid))]
+    res = compare(ENV_ID, pols, args.episodes, seed_base=TEST_SEED_BASE, env_kwargs=plant_kw)
+    times["plant_evaluation_s"] = time.perf_counter() - t
+    rows = {}
+    for name, r in res["policies"].items():
+        s = r["summary"]
+        rows[name] = {k: s[k]["mean"] for k in ("rms_error", "rms_error_bound", "excess_over_bound", "effort",
+                                                "rms_pitch")}
+        rows[name]["rms_error_std"] = s["rms_error"]["std"]
+        rows[name]["terminated_fraction"] = s["terminated_fraction"]
+    print()
+    print(f"On the plant ({PLANT_EFFECTS}), {args.episodes} held-out episodes (seeds {TEST_SEED_BASE} + k), "
+          f"{ENV_ID}, sensor noise scale {plant_kw.get('obs_noise')}:")
+    print(f"{'controller':<16} {'RMS depth error (m)':>22} {'bound (m)':>10} {'excess (m)':>11} {'effort (N s)':>13} "
+          f"{'terminated':>11}")
+    for name, r in rows.items():
+        print(f"{name:<16} {r['rms_error']:>13.4f} ± {r['rms_error_std']:<6.3f} {r['rms_error_bound']:>10.4f} "
+              f"{r['excess_over_bound']:>11.4f} {r['effort']:>13.1f} {100 * r['terminated_fraction']:>10.0f} %")
+    nom, dia, pid_rt = (rows[k]["rms_error"] for k in ("nominal PPO", "diagnosed PPO", "PID (retuned)"))
+    cut = 1.0 - dia / nom if nom > 0 else math.nan
+    goal_cut, goal_pid = cut >= GOAL_CUT, dia < pid_rt
+    print()
+    print(f"diagnosis named {d.named or 'nothing'} (the plant has {truth_named})")
+    print(f"goal 1: diagnosed PPO cuts the nominal PPO's RMS by >= {GOAL_CUT:.0%}: {cut:+.1%} -> "
+          f"{'REACHED' if goal_cut else 'NOT reached'}")
+    print(f"goal 2: diagnosed PPO beats the retuned PID: {dia:.4f} vs {pid_rt:.4f} m -> "
+          f"{'REACHED' if goal_pid else 'NOT reached'}")
+    times["total_s"] = time.perf_counter() - t_all
+    print("times (s): " + ", ".join(f"{k} {v:.0f}" for k, v in times.items()))
+    if args.json:
+        from autolycus_mj.atomic import atomic_write_json
+
+        atomic_write_json(args.json, {
+            "plant": {"effects": PLANT_EFFECTS, **plant.source()}, "diagnosis": {
+                "path": str(diag_path), "named": d.named, "headline": d.headline, "effects": d.effects,
+                "missing_ci": missing_ci},
+            "training": {"run": str(run), "timesteps": meta["timesteps"], "wall_time_s": meta["wall_time_s"]},
+            "pid_retuned": best_pid, "pid_grid": grid, "plant_results": rows, "episodes": args.episodes,
+            "goal": {"cut": cut, "cut_reached": goal_cut, "beats_retuned_pid": goal_pid}, "times": times})
+        print(f"wrote {args.json}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
