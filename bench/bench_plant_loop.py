@@ -18,9 +18,9 @@
 3. **Train** PPO on the diagnosed vehicle: ``autolycus-mj train --env Autolycus-Depth-v0 --vehicle
    diagnosis.json`` (the depth settings of training/hyperparams.toml; each named effect's parameters drawn per
    episode from its CI; sensor noise scale 1).
-4. **Retune the PID** on the diagnosed vehicle: a grid over the integrator (gain, limit, window) and the heave
-   rate gain, scored by the mean RMS depth error on validation episodes (seeds ``EVAL_SEED_BASE + k``) of the
-   diagnosed vehicle with its CI randomisation.
+4. **Retune the PID** on the diagnosed vehicle: a grid over the integrator (gain, limit, window) and the depth
+   gain (:data:`PID_GRID`, 24 points), scored by the mean RMS depth error on validation episodes (seeds
+   ``EVAL_SEED_BASE + k``) of the diagnosed vehicle with its CI randomisation.
 5. **On the plant** (``--plant truth.json``: the simulator with the truth's effects, sensor noise scale 1),
    ``--episodes`` held-out episodes (seeds ``TEST_SEED_BASE + k``): the shipped PPO (trained on the nominal,
    randomised vehicle: "nominal PPO"), the diagnosed PPO, the PID as shipped, the retuned PID.
@@ -48,12 +48,13 @@ import numpy as np
 ENV_ID = "Autolycus-Depth-v0"
 PLANT_EFFECTS = "thruster_lag:tau=0.5;buoyancy_depth:dB_dz=0.15,z0=4.0"
 MANEUVERS = ("surge", "descent", "depth_steps", "dive_steps")
-# PID retuning grid (PIDDepth keyword arguments; the shipped values are k_i 0.6, i_max 0.6, i_window 0.3, k_w 45)
+# PID retuning grid (PIDDepth keyword arguments; shipped: k_i 0.6, i_max 0.6 N, i_window 0.3 m, k_z 0.4): the
+# integrator is what can hold a vehicle that gets heavier with depth (0.15 N/m below 4 m is 2.4 N at 20 m)
 PID_GRID: dict[str, tuple[float, ...]] = {
     "k_i": (0.6, 2.0),
-    "i_max": (0.6, 1.5, 3.0),
+    "i_max": (0.6, 1.5, 3.5),
     "i_window": (0.3, 1.0),
-    "k_w": (45.0, 90.0),
+    "k_z": (0.4, 0.8),
 }
 GOAL_CUT = 0.30  # diagnosed PPO at least 30 % below the nominal PPO
 
@@ -88,6 +89,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--episodes", type=int, default=100, help="held-out episodes on the plant per controller")
     ap.add_argument("--tune-episodes", type=int, default=32, help="validation episodes per PID grid point")
     ap.add_argument("--json", type=Path, help="write the results as JSON")
+    ap.add_argument("--diagnosis", type=Path, help="reuse this diagnosis.json instead of diagnosing (step 2 skipped; "
+                    "for re-runs of the later steps, and plumbing checks)")
+    ap.add_argument("--n-envs", type=int, help="PPO vehicles side by side (default: hyperparams.toml)")
     args = ap.parse_args(argv)
 
     from autolycus_mj.cli import main as cli
@@ -118,17 +122,24 @@ def main(argv: list[str] | None = None) -> int:
 
     # 2. diagnose ----------------------------------------------------------------------------------------------
     t = time.perf_counter()
-    diag_dir = out / "diagnosis"
-    d = diagnose(camp.recordings, holdout=camp.holdout, out_dir=diag_dir, report=False, verbose=True)
+    if args.diagnosis is None:
+        diag_dir = out / "diagnosis"
+        d = diagnose(camp.recordings, holdout=camp.holdout, out_dir=diag_dir, report=False, verbose=True)
+        diag_path = diag_dir / "diagnosis.json"
+        dd = d.as_dict()
+    else:
+        diag_path = args.diagnosis
+        dd = json.loads(diag_path.read_text(encoding="utf-8"))
+        log(f"REUSING {diag_path} (not a diagnosis of this campaign unless it was made from it)")
     times["diagnosis_s"] = time.perf_counter() - t
-    diag_path = diag_dir / "diagnosis.json"
-    log(f"diagnosis ({times['diagnosis_s']:.0f} s): {d.headline}")
-    for e in d.effects:
+    named = [e["name"] for e in dd["effects"]]
+    log(f"diagnosis ({times['diagnosis_s']:.0f} s): {dd['headline']}")
+    for e in dd["effects"]:
         log(f"  named {e['name']}: parameters {e['parameters']}, 95 % CI half-widths {e['ci']}")
     truth_named = sorted(plant.effects.values)
-    missed = [n for n in truth_named if n not in d.named]
-    wrong = [n for n in d.named if n not in truth_named]
-    log(f"  the plant has {truth_named}; named {d.named}; missed {missed}; not in the plant {wrong}")
+    missed = [n for n in truth_named if n not in named]
+    wrong = [n for n in named if n not in truth_named]
+    log(f"  the plant has {truth_named}; named {named}; missed {missed}; not in the plant {wrong}")
     missing_ci = "raise"
     try:
         diagnosed = load_plant(diag_path)
@@ -147,6 +158,8 @@ def main(argv: list[str] | None = None) -> int:
                   str(args.seed), "--out", str(run), "--overwrite", "--no-progress"]
     if args.timesteps:
         train_args += ["--timesteps", str(args.timesteps)]
+    if args.n_envs:
+        train_args += ["--n-envs", str(args.n_envs)]
     log("train: autolycus-mj " + " ".join(train_args))
     rc = cli(train_args)
     if rc != 0:
@@ -192,7 +205,7 @@ def main(argv: list[str] | None = None) -> int:
     cut = 1.0 - dia / nom if nom > 0 else math.nan
     goal_cut, goal_pid = cut >= GOAL_CUT, dia < pid_rt
     print()
-    print(f"diagnosis named {d.named or 'nothing'} (the plant has {truth_named})")
+    print(f"diagnosis named {named or 'nothing'} (the plant has {truth_named})")
     print(f"goal 1: diagnosed PPO cuts the nominal PPO's RMS by >= {GOAL_CUT:.0%}: {cut:+.1%} -> "
           f"{'REACHED' if goal_cut else 'NOT reached'}")
     print(f"goal 2: diagnosed PPO beats the retuned PID: {dia:.4f} vs {pid_rt:.4f} m -> "
@@ -204,8 +217,8 @@ def main(argv: list[str] | None = None) -> int:
 
         atomic_write_json(args.json, {
             "plant": {"effects": PLANT_EFFECTS, **plant.source()}, "diagnosis": {
-                "path": str(diag_path), "named": d.named, "headline": d.headline, "effects": d.effects,
-                "missing_ci": missing_ci},
+                "path": str(diag_path), "named": named, "headline": dd["headline"], "effects": dd["effects"],
+                "missing_ci": missing_ci, "reused": args.diagnosis is not None},
             "training": {"run": str(run), "timesteps": meta["timesteps"], "wall_time_s": meta["wall_time_s"]},
             "pid_retuned": best_pid, "pid_grid": grid, "plant_results": rows, "episodes": args.episodes,
             "goal": {"cut": cut, "cut_reached": goal_cut, "beats_retuned_pid": goal_pid}, "times": times})
