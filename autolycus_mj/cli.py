@@ -1,22 +1,29 @@
 """The ``autolycus-mj`` command line. Each feature module registers its own subcommands.
 
-A module in :data:`COMMAND_MODULES` exposes ``register(subparsers)``, adding subparsers whose ``func``
-takes the parsed namespace and returns an exit code. Those modules must import cheaply: heavy imports
-(torch, stable-baselines3, rerun) happen inside the command functions.
+A module in :data:`COMMAND_MODULES` exposes ``register(subparsers)`` (or names another function after a
+colon), adding subparsers whose ``func`` takes the parsed namespace and returns an exit code. Those modules
+must import cheaply: heavy imports (torch, stable-baselines3, rerun) happen inside the command functions.
+
+Commands that combine layers live here, in the CLI layer, not in a layer below: ``evaluate`` runs the envs
+layer's controllers and metrics on policies of the envs layer (``pid``, ``thesis``, ...) and of the training
+layer (``ppo``, run folders, exported policies), so the envs layer imports nothing from training.
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
+import json
 import sys
 from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
 
 COMMAND_MODULES: tuple[str, ...] = (
     "autolycus_mj.demo",  # demo
     "autolycus_mj.maneuvers",  # simulate, validate
     "autolycus_mj.mass_properties",  # model, strip-theory
-    "autolycus_mj.envs.cli",  # evaluate
+    "autolycus_mj.cli:register_evaluate",  # evaluate
     "autolycus_mj.training.cli",  # train
     "autolycus_mj.visualization",  # view
     "autolycus_mj.identification.cli",  # fit, diagnose, synth
@@ -33,14 +40,15 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--version", action="version", version=f"autolycus-mj {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-    for name in COMMAND_MODULES:
+    for entry in COMMAND_MODULES:
+        name, _, function = entry.partition(":")
         try:
             module = importlib.import_module(name)
         except ModuleNotFoundError as exc:
             if exc.name is not None and name.startswith(exc.name):
                 continue  # feature not present in this build
             raise
-        register = getattr(module, "register", None)
+        register = getattr(module, function or "register", None)
         if register is not None:
             register(sub)
     _register_convert(sub)
@@ -88,6 +96,137 @@ def _register_convert(sub: argparse._SubParsersAction) -> None:
                    help="TOML mapping from bag topics and fields to channels (default: detect standard message "
                    "types; NAME.mapping.toml beside the bag is used when present)")
     p.set_defaults(func=cmd_convert)
+
+
+# ------------------------------------------------------------------------------------------------- evaluate
+def _parse_env_kwargs(items: list[str]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for item in items:
+        if "=" not in item:
+            raise ValueError(f"--env-kwarg {item!r}: expected KEY=VALUE (VALUE as JSON, e.g. obs_noise=1.0)")
+        k, v = item.split("=", 1)
+        try:
+            out[k.strip()] = json.loads(v)
+        except json.JSONDecodeError:
+            out[k.strip()] = v
+    return out
+
+
+def _json_default(o: Any) -> Any:
+    import numpy as np
+
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, np.generic):
+        return o.item()
+    return str(o)
+
+
+def cmd_evaluate(args: argparse.Namespace) -> int:
+    """``autolycus-mj evaluate``: each policy on held-out seeds, the metrics table, optional JSON, plots, Rerun.
+
+    Policy names resolve through :data:`autolycus_mj.envs.controllers.POLICIES` (``pid``, ``thesis``,
+    ``thesis-bangbang``, ``random``, ``zero``; importing :mod:`autolycus_mj.training.policies` adds ``ppo``);
+    an existing path is a training run folder or an exported policy (``training.policies.load_policy``)."""
+    from .atomic import check_output_dir, check_output_file
+    from .envs.cli import episode_recording, plot_evaluation
+    from .envs.controllers import POLICIES, check_env_id, get_policy
+    from .envs.metrics import evaluate_policy, format_table, summarize
+    from .training.policies import load_policy  # registers "ppo" with the envs' policy registry
+
+    policy_inputs = [n for n in args.policies if Path(n).exists()]
+    if args.json:  # output paths are checked before any episode runs
+        check_output_file(args.json, inputs=policy_inputs)
+    if args.plots:
+        check_output_dir(args.plots, inputs=policy_inputs, outputs=())
+    if args.rerun:
+        check_output_file(args.rerun, inputs=policy_inputs, suffixes=(".rrd",))
+    env_id = check_env_id(args.env)
+    names = list(args.policies)
+    paths = {n for n in names if n not in POLICIES and Path(n).exists()}  # run folders / exported policies
+    for n in names:
+        if n not in POLICIES and n not in paths:
+            get_policy(n, env_id)  # raises with the list of known names
+    env_kwargs = _parse_env_kwargs(args.env_kwarg or [])
+    env_kwargs["randomize"] = bool(args.randomize)
+    if args.obs_noise is not None:
+        env_kwargs["obs_noise"] = args.obs_noise
+    if args.coefficients is not None:
+        env_kwargs["coefficients"] = args.coefficients
+    if args.episodes < 1:
+        raise ValueError("--episodes must be >= 1")
+    results: dict[str, list[dict[str, Any]]] = {}
+    summaries: dict[str, dict[str, Any]] = {}
+    for n in names:
+        kw = {"seed": args.seed} if n == "random" else {}
+        policy = load_policy(n, env_id) if n in paths else get_policy(n, env_id, **kw)
+        eps = evaluate_policy(env_id, policy, episodes=args.episodes, seed=args.seed, env_kwargs=env_kwargs, record=1)
+        results[n] = eps
+        summaries[n] = summarize(eps)
+    unit = next(iter(summaries.values()))["error_unit"]
+    print(f"{env_id}: {args.episodes} episodes per policy, seeds {args.seed}..{args.seed + args.episodes - 1}, "
+          f"randomize={bool(args.randomize)}")
+    print(format_table(summaries, unit))
+    if args.json:
+        doc = {
+            "env_id": env_id,
+            "env_kwargs": env_kwargs,
+            "seed": args.seed,
+            "episodes": args.episodes,
+            "policies": {
+                n: {"summary": summaries[n], "episodes": [{k: v for k, v in e.items() if k != "trajectory"}
+                                                          for e in results[n]]}
+                for n in names
+            },
+        }
+        from .recording import atomic_write_text
+
+        atomic_write_text(args.json, json.dumps(doc, indent=2, default=_json_default, allow_nan=True))
+        print(f"wrote {args.json}")
+    if args.plots:
+        for p in plot_evaluation(Path(args.plots), env_id, results, unit):
+            print(f"wrote {p}")
+    if args.rerun:
+        from .visualization import log_recording
+
+        rec = episode_recording(results[names[0]][0], env_id, names[0])
+        path = log_recording(rec, args.rerun)
+        print(f"wrote {path}")
+    return 0
+
+
+def register_evaluate(subparsers: argparse._SubParsersAction) -> None:
+    """Add ``evaluate`` (the training layer loads only when it runs)."""
+    from .envs.metrics import DEFAULT_EVAL_SEED
+
+    p = subparsers.add_parser(
+        "evaluate",
+        help="evaluate policies (pid, thesis, thesis-bangbang, random, zero, ...) on a task; print metrics",
+        description="Run each policy for --episodes episodes (seeds SEED, SEED+1, ...; held out from training, "
+        "which uses seeds below 1,000,000) in the batched env and print mean ± std of the tracking metrics "
+        "(RMS error, settling time within 0.1 m / 2 deg, overshoot, RMS pitch, thrust effort, return). "
+        "Vehicles are randomised by default, as in `compare` (--no-randomize: the nominal vehicle).",
+    )
+    p.add_argument("--policies", "--policy", dest="policies", nargs="+", default=["pid"], metavar="NAME",
+                   help="policy names (pid, thesis, thesis-bangbang, random, zero, ppo) or run paths (a training "
+                   "run folder or an exported NAME.json), as in `compare`; several give one row each (default pid; "
+                   "--policy is the same option)")
+    p.add_argument("--env", default="Autolycus-Depth-v0", help="task id (default Autolycus-Depth-v0)")
+    p.add_argument("--episodes", type=int, default=100, help="episodes per policy (default 100)")
+    p.add_argument("--seed", type=int, default=DEFAULT_EVAL_SEED,
+                   help=f"seed of the first episode (default {DEFAULT_EVAL_SEED})")
+    p.add_argument("--randomize", action=argparse.BooleanOptionalAction, default=True,
+                   help="randomised vehicles (coefficients, ballast, thruster gains, sensor noise), the default as "
+                   "in `compare`; --no-randomize for the nominal vehicle")
+    p.add_argument("--obs-noise", type=float, help="sensor-noise scale (x the documented std)")
+    p.add_argument("--coefficients", help="coefficient set: final (default) or strip")
+    p.add_argument("--env-kwarg", action="append", metavar="KEY=VALUE",
+                   help="extra env keyword argument (VALUE parsed as JSON), repeatable")
+    p.add_argument("--json", type=Path, metavar="FILE", help="write summaries and per-episode metrics as JSON")
+    p.add_argument("--plots", type=Path, metavar="DIR", help="write error-distribution and example-episode plots")
+    p.add_argument("--rerun", type=Path, metavar="FILE.rrd", help="log the first example episode to Rerun")
+    p.add_argument("--debug", action="store_true", help="show tracebacks")
+    p.set_defaults(func=cmd_evaluate)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -36,9 +36,9 @@ def controller_stage(out: Path, *, episodes: int, env_id: str = "Autolycus-Depth
     Prints the metrics table and writes ``metrics.json`` and one Rerun recording per controller of the same
     held-out episode (``ppo.rrd``, ``pid.rrd``).
     """
-    from .envs.cli import episode_recording, format_table
+    from .envs.cli import episode_recording
     from .envs.controllers import get_policy
-    from .envs.metrics import evaluate_policy, summarize
+    from .envs.metrics import evaluate_policy, format_table, summarize
     from .recording import atomic_write_text
     from .training.policies import load_policy
     from .visualization import log_recording

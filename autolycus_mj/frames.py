@@ -23,10 +23,16 @@ __all__ = [
     "F",
     "body_wrench_to_qfrc",
     "euler_to_matrix",
+    "euler_to_quat",
     "matrix_to_euler",
+    "matrix_to_quat",
+    "mujoco_matrix_to_sname",
+    "mujoco_quat_to_sname",
     "mujoco_to_sname",
+    "mujoco_vector_to_sname",
     "quat_to_matrix",
     "sname_to_mujoco",
+    "sname_vector_to_mujoco",
     "wrap_angle",
 ]
 
@@ -74,6 +80,18 @@ def euler_to_matrix(phi: np.ndarray, theta: np.ndarray, psi: np.ndarray) -> np.n
     r[..., 2, 1] = ct * sf
     r[..., 2, 2] = ct * cf
     return r
+
+
+def euler_to_quat(phi: np.ndarray, theta: np.ndarray, psi: np.ndarray) -> np.ndarray:
+    """ZYX Euler angles -> unit quaternions (..., 4) as (w, x, y, z) of R = Rz(psi) Ry(theta) Rx(phi)."""
+    cf, sf = np.cos(np.asarray(phi) / 2), np.sin(np.asarray(phi) / 2)
+    ct, st = np.cos(np.asarray(theta) / 2), np.sin(np.asarray(theta) / 2)
+    cp, sp = np.cos(np.asarray(psi) / 2), np.sin(np.asarray(psi) / 2)
+    w = cf * ct * cp + sf * st * sp
+    x = sf * ct * cp - cf * st * sp
+    y = cf * st * cp + sf * ct * sp
+    z = cf * ct * sp - sf * st * cp
+    return np.stack(np.broadcast_arrays(w, x, y, z), axis=-1)
 
 
 def matrix_to_euler(r: np.ndarray) -> np.ndarray:
@@ -147,3 +165,20 @@ def body_wrench_to_qfrc(r_s: np.ndarray, tau: np.ndarray) -> np.ndarray:
 def sname_vector_to_mujoco(v: np.ndarray) -> np.ndarray:
     """A position, direction or (angular) velocity: SNAME -> MuJoCo (either frame pair)."""
     return np.asarray(v, dtype=float) * _F6[:3]
+
+
+def mujoco_vector_to_sname(v: np.ndarray) -> np.ndarray:
+    """A position, direction or (angular) velocity (..., 3): MuJoCo -> SNAME (F is its own inverse)."""
+    return sname_vector_to_mujoco(v)
+
+
+def mujoco_quat_to_sname(q: np.ndarray) -> np.ndarray:
+    """An orientation (..., 4) as (w, x, y, z) between MuJoCo-style frames (e.g. a geom in the vehicle body)
+    -> the same orientation between the SNAME frames: F R F, i.e. (w, x, -y, -z). Its own inverse."""
+    return np.asarray(q, dtype=float) * _FLIP
+
+
+def mujoco_matrix_to_sname(r: np.ndarray) -> np.ndarray:
+    """A rotation matrix (..., 3, 3) between MuJoCo-style frames -> between the SNAME frames: F R F."""
+    r = np.asarray(r, dtype=float)
+    return r * _F6[:3, None] * _F6[None, :3]

@@ -369,14 +369,8 @@ class Simulator:
             packed = self._runner.params
             qfrc, nu_dot, tau_other = kernel.fluid_qfrc(self.data.qpos, self.data.qvel, self.thrust, packed)
             return tau_other, nu_dot, qfrc
-        qpos = self.data.qpos.reshape(self.n, 7)
-        qvel = self.data.qvel.reshape(self.n, 6)
-        r_s = frames.quat_to_matrix(qpos[:, 3:7] * frames._FLIP)
-        depth = -qpos[:, 2]
-        v_world_s = qvel[:, 0:3] * frames._F6[:3]
-        nu = np.empty((self.n, 6))
-        nu[:, 0:3] = np.einsum("nji,nj->ni", r_s, v_world_s)
-        nu[:, 3:6] = qvel[:, 3:6] * frames._F6[3:]
+        eta, nu, r_s = frames.mujoco_to_sname(self.data.qpos.reshape(self.n, 7), self.data.qvel.reshape(self.n, 6))
+        depth = eta[:, 2]
         tau_other, nu_dot = generalized_forces(self.params, nu, r_s, depth, self.thrust)
         tau_apply = applied_wrench(self.params, tau_other, nu, r_s)
         return tau_other, nu_dot, frames.body_wrench_to_qfrc(r_s, tau_apply)

@@ -44,6 +44,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from .frames import euler_to_quat
 from .recording import CHANNELS, THRUST_COLUMNS, Recording
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -329,22 +330,14 @@ def _framing(rec: Recording | None) -> dict[str, Any]:
 
 
 # ---------------------------------------------------------------------------------------------- geometry
+def _xyzw(q_wxyz: np.ndarray) -> np.ndarray:
+    """Quaternions (..., 4) from (w, x, y, z) to Rerun's component order (x, y, z, w)."""
+    return np.asarray(q_wxyz)[..., [1, 2, 3, 0]]
+
+
 def _quat_from_euler(phi: np.ndarray, theta: np.ndarray, psi: np.ndarray) -> np.ndarray:
-    """ZYX Euler -> quaternions (..., 4) as (x, y, z, w) (Rerun's order) of R = Rz(psi) Ry(theta) Rx(phi)."""
-    cf, sf = np.cos(phi / 2), np.sin(phi / 2)
-    ct, st = np.cos(theta / 2), np.sin(theta / 2)
-    cp, sp = np.cos(psi / 2), np.sin(psi / 2)
-    w = cf * ct * cp + sf * st * sp
-    x = sf * ct * cp - cf * st * sp
-    y = cf * st * cp + sf * ct * sp
-    z = cf * ct * sp - sf * st * cp
-    return np.stack([x, y, z, w], axis=-1)
-
-
-def _mj_quat_to_sname_xyzw(q_wxyz: np.ndarray) -> np.ndarray:
-    """A MuJoCo body-frame orientation (w, x, y, z) -> the SNAME body-frame one, as (x, y, z, w)."""
-    w, x, y, z = (float(v) for v in q_wxyz)
-    return np.array([x, -y, -z, w])  # F R F with F = diag(1, -1, -1): (w, x, -y, -z)
+    """ZYX Euler -> quaternions (..., 4) as (x, y, z, w) (Rerun's order): :func:`frames.euler_to_quat`."""
+    return _xyzw(euler_to_quat(phi, theta, psi))
 
 
 def _rgba_u8(rgba: np.ndarray) -> tuple[int, int, int, int]:
@@ -361,7 +354,7 @@ def vehicle_geometry(model_path: str | Path | None = None) -> list[tuple[str, An
     import mujoco
     import rerun as rr
 
-    from .frames import F, quat_to_matrix
+    from .frames import mujoco_matrix_to_sname, mujoco_quat_to_sname, mujoco_vector_to_sname, quat_to_matrix
     from .model import build_model, vehicle_bodies
 
     model = build_model(1, model_path)
@@ -374,8 +367,8 @@ def vehicle_geometry(model_path: str | Path | None = None) -> list[tuple[str, An
         name = model.geom(g).name or f"geom{g}"
         gtype = int(model.geom_type[g])
         size = np.asarray(model.geom_size[g], dtype=float)
-        pos = F @ np.asarray(model.geom_pos[g], dtype=float)
-        quat = _mj_quat_to_sname_xyzw(model.geom_quat[g])
+        pos = mujoco_vector_to_sname(model.geom_pos[g])
+        quat = _xyzw(mujoco_quat_to_sname(model.geom_quat[g]))
         mat = int(model.geom_matid[g])
         color = _rgba_u8(model.mat_rgba[mat] if mat >= 0 else model.geom_rgba[g])
         G = mujoco.mjtGeom
@@ -392,7 +385,7 @@ def vehicle_geometry(model_path: str | Path | None = None) -> list[tuple[str, An
             arch = rr.Boxes3D(half_sizes=[size], centers=[pos], quaternions=[quat], colors=[color], fill_mode=solid)
         elif gtype == G.mjGEOM_CAPSULE:
             # Rerun's capsule starts at its translation and runs along local +z; MuJoCo's is centred
-            rot = F @ quat_to_matrix(model.geom_quat[g]) @ F
+            rot = mujoco_matrix_to_sname(quat_to_matrix(model.geom_quat[g]))
             start = pos - rot @ np.array([0.0, 0.0, size[1]])
             arch = rr.Capsules3D(lengths=[2 * size[1]], radii=[size[0]], translations=[start], quaternions=[quat],
                                  colors=[color], fill_mode=solid)
@@ -402,8 +395,8 @@ def vehicle_geometry(model_path: str | Path | None = None) -> list[tuple[str, An
             fa, fn = int(model.mesh_faceadr[m]), int(model.mesh_facenum[m])
             rot_mj = quat_to_matrix(model.geom_quat[g])
             verts_mj = model.mesh_vert[va : va + vn] @ rot_mj.T + model.geom_pos[g]
-            arch = rr.Mesh3D(vertex_positions=verts_mj @ F.T, triangle_indices=model.mesh_face[fa : fa + fn],
-                             albedo_factor=color)
+            arch = rr.Mesh3D(vertex_positions=mujoco_vector_to_sname(verts_mj),
+                             triangle_indices=model.mesh_face[fa : fa + fn], albedo_factor=color)
         else:
             continue
         out.append((name, arch))

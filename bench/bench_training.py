@@ -45,7 +45,7 @@ def passes(ppo: dict[str, Any], pid: dict[str, Any]) -> bool:
 
 
 def run_task(env_id: str, args: argparse.Namespace) -> dict[str, Any]:
-    from autolycus_mj.training.evaluation import BatchedEvaluator, compare, format_table
+    from autolycus_mj.training.evaluation import BatchedEvaluator, compare, comparison_table
     from autolycus_mj.training.policies import PPOPredictor, export_policy, load_policy
 
     test_seeds = [TEST_SEED_BASE + k for k in range(args.episodes)]
@@ -121,7 +121,7 @@ def run_task(env_id: str, args: argparse.Namespace) -> dict[str, Any]:
             print(f"exported {report['exported']}")
     policies: list[Any] = [("ppo", predictor), *BASELINES]
     results = compare(env_id, policies, args.episodes, seed_base=TEST_SEED_BASE, env_kwargs=env_kwargs)
-    print(format_table(results), flush=True)
+    print(comparison_table(results), flush=True)
     s = {name: r["summary"] for name, r in results["policies"].items()}
     flat = {name: {"rms_error": v["rms_error"]["mean"], "effort": v["effort"]["mean"]} for name, v in s.items()}
     ppo, pid = flat["ppo"], flat["pid"]

@@ -438,18 +438,24 @@ class ZeroPolicy:
 
 # ---------------------------------------------------------------------- registry
 def check_env_id(env_id: str) -> str:
-    """``env_id`` if registered; else ValueError suggesting the closest registered id."""
+    """``env_id`` if Gymnasium knows it (the Autolycus tasks are registered first), else ValueError naming it,
+    the closest registered id and the Autolycus task ids. The one check of an env id (training's config, the
+    CLI and the vector-env factory call it)."""
     import gymnasium
 
     from . import register_envs
 
     register_envs()
-    if env_id in gymnasium.registry:
-        return env_id
     ids = list(gymnasium.registry)
-    close = difflib.get_close_matches(env_id, ids, n=1, cutoff=0.4)
+    if env_id in ids:
+        return env_id
+    autolycus = [i for i in ids if i.startswith("Autolycus")]
+    close = difflib.get_close_matches(env_id, autolycus, n=1, cutoff=0.3) or difflib.get_close_matches(
+        env_id, ids, n=1, cutoff=0.6
+    )
     hint = f"; did you mean {close[0]!r}?" if close else ""
-    raise ValueError(f"unknown environment id {env_id!r}{hint}")
+    listed = f" (Autolycus tasks: {', '.join(sorted(autolycus))})" if autolycus else ""
+    raise ValueError(f"unknown env id {env_id!r}{hint}{listed}")
 
 
 def obs_names_for(env_id: str) -> tuple[str, ...]:

@@ -24,13 +24,16 @@ tracking error (depth: target - z in m; heading: wrap(target - psi) in deg):
                     depth: all, heading: those whose sway/yaw speed balance closes, see bounds.py)
 ==================  ====================================================================================
 
-:func:`evaluate_policy` runs one episode per seed, all side by side in the batched vector env. Held-out
+:func:`run_episodes` is the one evaluation rollout (one episode per seed, all side by side in a vector env);
+:func:`evaluate_policy` runs it on new envs and returns the metrics, ``training.evaluation.BatchedEvaluator``
+on an env it keeps. Held-out
 seeds: evaluation uses ``DEFAULT_EVAL_SEED + k`` (10**6 + k) for episode k; training code should draw its
 seeds below 10**6.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Mapping, Sequence
 from typing import Any
@@ -43,8 +46,12 @@ __all__ = [
     "BANDS",
     "DEFAULT_EVAL_SEED",
     "METRIC_KEYS",
+    "TABLE_COLUMNS",
+    "EpisodeBatch",
     "episode_metrics",
     "evaluate_policy",
+    "format_table",
+    "run_episodes",
     "summarize",
 ]
 
@@ -144,14 +151,161 @@ def summarize(episodes: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
     return out
 
 
-def _make_vec(env_id: str, n: int, env_kwargs: Mapping[str, Any]) -> Any:
-    import gymnasium
+@dataclasses.dataclass
+class EpisodeBatch:
+    """What :func:`run_episodes` recorded: one episode per vehicle of a vector env, from its reset to its end.
 
-    from .controllers import check_env_id
+    ``length`` (n,) steps and ``terminated`` (n,) per episode; ``rewards`` (T, n) per step (T the longest
+    episode; a vehicle's steps after its end are recorded but belong to no episode). For an Autolycus task
+    (``error_key`` set) also, per sample from the reset, ``history`` (T + 1, n, ...): ``error`` in the reported
+    unit (m or deg), ``pitch``, ``speed_error``, ``eta``, ``nu``, the targets; per step ``thrust`` (T, n, m) and
+    the reward ``terms`` (T, n); and the bound's :class:`~autolycus_mj.envs.bounds.EpisodeStart` per vehicle
+    (``starts``, None where the task's error has no bound).
+    """
 
-    check_env_id(env_id)
-    mode = "vector_entry_point" if gymnasium.spec(env_id).vector_entry_point is not None else "sync"
-    return gymnasium.make_vec(env_id, num_envs=n, vectorization_mode=mode, **dict(env_kwargs))
+    seeds: list[int]
+    dt: float
+    length: np.ndarray
+    terminated: np.ndarray
+    rewards: np.ndarray
+    error_key: str | None = None
+    history: dict[str, np.ndarray] = dataclasses.field(default_factory=dict)
+    thrust: np.ndarray | None = None
+    terms: dict[str, np.ndarray] = dataclasses.field(default_factory=dict)
+    starts: Sequence[Any] | None = None
+
+    @property
+    def returns(self) -> np.ndarray:
+        """Undiscounted return of each episode (n,), its own steps only."""
+        steps = np.arange(self.rewards.shape[0])[:, None]
+        return np.where(steps < self.length[None, :], self.rewards, 0.0).sum(axis=0)
+
+    def metrics(self, record: int = 0) -> list[dict[str, Any]]:
+        """:func:`episode_metrics` of every episode (an Autolycus task only), with ``seed``, ``error_unit`` and
+        ``initial_error``; the first ``record`` episodes also carry their ``trajectory`` (t, eta, nu, thrust,
+        error and its bound, targets, reward and reward terms per sample)."""
+        if self.error_key is None or self.thrust is None:
+            raise ValueError("metrics need an Autolycus task (info with the true state); this env gives returns only")
+        err_key, dt, h, thrust, rewards = self.error_key, self.dt, self.history, self.thrust, self.rewards
+        n_thr = thrust.shape[-1]
+        lower = None
+        if self.starts is not None:
+            scale = 180.0 / math.pi if err_key == "heading_error" else 1.0
+            lower = bounds_from_starts(self.starts, np.arange(int(self.length.max()) + 1) * dt) * scale
+        out = []
+        for i in range(len(self.seeds)):
+            k = int(self.length[i])
+            t = np.arange(k + 1) * dt
+            m: dict[str, Any] = episode_metrics(
+                t, h["error"][: k + 1, i], h["pitch"][: k + 1, i], thrust[:k, i], h["speed_error"][: k + 1, i],
+                rewards[:k, i], dt=dt, band=BANDS.get(err_key, DEPTH_BAND), terminated=bool(self.terminated[i]),
+                error_bound=None if lower is None else lower[i, : k + 1],
+            )
+            m["seed"] = self.seeds[i]
+            m["error_unit"] = UNITS.get(err_key, "")
+            m["initial_error"] = float(h["error"][0, i])
+            if i < record:
+                m["trajectory"] = {
+                    "t": t,
+                    "eta": h["eta"][: k + 1, i],
+                    "nu": h["nu"][: k + 1, i],
+                    # thrust acting from each sample to the next; the last sample repeats the last command
+                    "thrust": np.vstack([thrust[:k, i], thrust[k - 1 : k, i]]) if k else np.zeros((1, n_thr)),
+                    "error": h["error"][: k + 1, i],
+                    "error_bound": np.full(k + 1, np.nan) if lower is None else lower[i, : k + 1],
+                    "target_depth": h["target_depth"][: k + 1, i],
+                    "target_heading": h["target_heading"][: k + 1, i],
+                    "target_speed": h["target_speed"][: k + 1, i],
+                    "reward": np.r_[0.0, rewards[:k, i]],
+                    **{key: np.r_[0.0, v[:k, i]] for key, v in self.terms.items()},
+                }
+            out.append(m)
+        return out
+
+
+_TRUE_STATE = ("eta", "nu", "target_depth", "target_heading", "target_speed")
+
+
+def run_episodes(
+    venv: Any, policy: Any, seeds: Sequence[int], *, deterministic: bool = True, bounds: bool = True,
+    max_steps: int = 100_000,
+) -> EpisodeBatch:
+    """THE evaluation rollout: reset vehicle i of the vector env ``venv`` (``venv.num_envs == len(seeds)``) with
+    ``seeds[i]`` and step them all with ``policy`` (SB3's ``predict(obs, state, episode_start,
+    deterministic)``) until each has ended its first episode (steps after a vehicle's end are ignored).
+
+    On an Autolycus task the true state is recorded from the infos (see :class:`EpisodeBatch`); on another
+    Gymnasium env only rewards and lengths. ``bounds=False`` skips what the physical error bound needs (its
+    metrics are then NaN; the bound costs about a fifth of a 600-step rollout). Raises RuntimeError if an episode
+    is still running after ``max_steps`` steps.
+    """
+    from gymnasium import spaces
+
+    seeds = [int(s) for s in seeds]
+    n = len(seeds)
+    if n != venv.num_envs:
+        raise ValueError(f"{len(seeds)} seeds for a vector env of {venv.num_envs} vehicles")
+    inner = venv.unwrapped
+    task = getattr(inner, "task", None)
+    err_key = task.ERROR_KEY if task is not None else None
+    terms = tuple(task.REWARD_TERMS) if task is not None else ()
+    dt = float(getattr(inner, "dt", math.nan))
+    scale = 180.0 / math.pi if err_key == "heading_error" else 1.0
+    space = venv.action_space
+    obs, info = venv.reset(seed=seeds)
+    starts = None
+    hist: dict[str, list[np.ndarray]] = {}
+    if task is not None:
+        axis = {"depth_error": "depth", "heading_error": "heading"}.get(err_key or "")
+        starts = episode_starts(task, np.arange(n), axis) if bounds and axis is not None else None
+        hist = {"error": [], "pitch": [], "speed_error": [], **{k: [] for k in _TRUE_STATE}}
+    thrust_h: list[np.ndarray] = []
+    rew_h: list[np.ndarray] = []
+    term_h: dict[str, list[np.ndarray]] = {k: [] for k in terms}
+
+    def sample(info: Mapping[str, Any]) -> None:
+        hist["error"].append(info[str(err_key)] * scale)
+        hist["pitch"].append(info["pitch"])
+        hist["speed_error"].append(info["target_speed"] - info["speed"])
+        for k in _TRUE_STATE:
+            hist[k].append(info[k])
+
+    if task is not None:
+        sample(info)
+    alive = np.ones(n, dtype=bool)
+    length = np.zeros(n, dtype=int)
+    terminated_any = np.zeros(n, dtype=bool)
+    state = None
+    episode_start = np.ones(n, dtype=bool)
+    steps = 0
+    while alive.any():
+        if steps >= max_steps:
+            raise RuntimeError(f"{int(alive.sum())} of {n} episodes still running after {max_steps} steps "
+                               f"(seeds {[s for s, a in zip(seeds, alive, strict=True) if a][:5]}...)")
+        action, state = policy.predict(obs, state=state, episode_start=episode_start, deterministic=deterministic)
+        episode_start = np.zeros(n, dtype=bool)
+        if isinstance(space, spaces.Box):
+            action = np.asarray(action, dtype=space.dtype).reshape(space.shape)
+        obs, reward, term, trunc, info = venv.step(action)
+        steps += 1
+        if task is not None:
+            sample(info)
+            thrust_h.append(info["thrust"])
+            for k in terms:
+                term_h[k].append(info[k])
+        rew_h.append(np.asarray(reward, float))
+        term, trunc = np.asarray(term, dtype=bool), np.asarray(trunc, dtype=bool)
+        length += alive
+        terminated_any |= alive & term
+        alive &= ~(term | trunc)
+    batch = EpisodeBatch(seeds=seeds, dt=dt, length=length, terminated=terminated_any, rewards=np.stack(rew_h))
+    if task is not None:
+        batch.error_key = err_key
+        batch.history = {k: np.stack(v) for k, v in hist.items()}  # (T + 1, n, ...)
+        batch.thrust = np.stack(thrust_h)
+        batch.terms = {k: np.stack(v) for k, v in term_h.items()}
+        batch.starts = starts
+    return batch
 
 
 def evaluate_policy(
@@ -169,10 +323,12 @@ def evaluate_policy(
     """Run one episode per seed (``seed + k`` for k < ``episodes``, or ``seeds``) and return its metrics.
 
     ``policy`` has SB3's ``predict(obs, state, episode_start, deterministic)``. Episodes run ``batch_size``
-    at a time in the batched vector env (each vehicle its own episode; steps after its end are ignored). The
-    first ``record`` episodes also carry their trajectory under ``"trajectory"`` (t, eta, nu, thrust, error,
-    targets and reward terms per step) for plots and recordings.
+    at a time in the batched vector env (:func:`run_episodes`, a new env per batch). The first ``record``
+    episodes also carry their trajectory under ``"trajectory"`` (t, eta, nu, thrust, error, targets and reward
+    terms per step) for plots and recordings.
     """
+    from .vector import make_vec_env
+
     seeds = [int(seed) + k for k in range(int(episodes))] if seeds is None else [int(s) for s in seeds]
     if not seeds:
         raise ValueError("need at least one episode")
@@ -180,89 +336,52 @@ def evaluate_policy(
     results: list[dict[str, Any]] = []
     for start in range(0, len(seeds), batch_size):
         chunk = seeds[start : start + batch_size]
-        results.extend(_run_batch(env_id, policy, chunk, env_kwargs, max(0, record - start), deterministic))
+        venv = make_vec_env(env_id, len(chunk), env_kwargs)
+        try:
+            batch = run_episodes(venv, policy, chunk, deterministic=deterministic)
+        finally:
+            venv.close()
+        results.extend(batch.metrics(max(0, record - start)))
     return results
 
 
-def _run_batch(
-    env_id: str, policy: Any, seeds: list[int], env_kwargs: dict[str, Any], record: int, deterministic: bool
-) -> list[dict[str, Any]]:
-    n = len(seeds)
-    venv = _make_vec(env_id, n, env_kwargs)
-    try:
-        inner = venv.unwrapped
-        task = getattr(inner, "task", None)
-        err_key = task.ERROR_KEY if task is not None else "depth_error"
-        terms = tuple(task.REWARD_TERMS) if task is not None else ()
-        dt = float(getattr(inner, "dt", 0.1))
-        scale = 180.0 / math.pi if err_key == "heading_error" else 1.0
-        obs, info = venv.reset(seed=seeds)
-        axis = {"depth_error": "depth", "heading_error": "heading"}.get(err_key)
-        starts = episode_starts(task, np.arange(n), axis) if task is not None and axis is not None else None
-        hist: dict[str, list[np.ndarray]] = {
-            "error": [info[err_key] * scale], "pitch": [info["pitch"]],
-            "speed_error": [info["target_speed"] - info["speed"]], "eta": [info["eta"]], "nu": [info["nu"]],
-            "target_depth": [info["target_depth"]], "target_heading": [info["target_heading"]],
-            "target_speed": [info["target_speed"]],
-        }
-        thrust_h: list[np.ndarray] = []
-        rew_h: list[np.ndarray] = []
-        term_h: dict[str, list[np.ndarray]] = {k: [] for k in terms}
-        alive = np.ones(n, dtype=bool)
-        length = np.zeros(n, dtype=int)
-        terminated_any = np.zeros(n, dtype=bool)
-        state = None
-        episode_start = np.ones(n, dtype=bool)
-        while alive.any():
-            action, state = policy.predict(obs, state=state, episode_start=episode_start, deterministic=deterministic)
-            episode_start = np.zeros(n, dtype=bool)
-            obs, reward, term, trunc, info = venv.step(np.asarray(action, dtype=np.float32).reshape(n, 4))
-            hist["error"].append(info[err_key] * scale)
-            hist["pitch"].append(info["pitch"])
-            hist["speed_error"].append(info["target_speed"] - info["speed"])
-            for k in ("eta", "nu", "target_depth", "target_heading", "target_speed"):
-                hist[k].append(info[k])
-            thrust_h.append(info["thrust"])
-            rew_h.append(np.asarray(reward, float))
-            for k in terms:
-                term_h[k].append(info[k])
-            length += alive
-            terminated_any |= alive & term
-            alive &= ~(term | trunc)
-        h = {k: np.stack(v) for k, v in hist.items()}  # (T + 1, n, ...)
-        thrust = np.stack(thrust_h)
-        rewards = np.stack(rew_h)
-        out = []
-        lower = None
-        if starts is not None:
-            lower = bounds_from_starts(starts, np.arange(int(length.max()) + 1) * dt) * scale
-        for i in range(n):
-            k = int(length[i])
-            t = np.arange(k + 1) * dt
-            m = episode_metrics(
-                t, h["error"][: k + 1, i], h["pitch"][: k + 1, i], thrust[:k, i], h["speed_error"][: k + 1, i],
-                rewards[:k, i], dt=dt, band=BANDS.get(err_key, DEPTH_BAND), terminated=bool(terminated_any[i]),
-                error_bound=None if lower is None else lower[i, : k + 1],
-            )
-            m["seed"] = seeds[i]
-            m["error_unit"] = UNITS.get(err_key, "")
-            m["initial_error"] = float(h["error"][0, i])
-            if i < record:
-                m["trajectory"] = {
-                    "t": t,
-                    "eta": h["eta"][: k + 1, i],
-                    "nu": h["nu"][: k + 1, i],
-                    # thrust acting from each sample to the next; the last sample repeats the last command
-                    "thrust": np.vstack([thrust[:k, i], thrust[k - 1 : k, i]]) if k else np.zeros((1, 4)),
-                    "error": h["error"][: k + 1, i],
-                    "error_bound": np.full(k + 1, np.nan) if lower is None else lower[i, : k + 1],
-                    "target_depth": h["target_depth"][: k + 1, i],
-                    "target_heading": h["target_heading"][: k + 1, i],
-                    "target_speed": h["target_speed"][: k + 1, i],
-                    "reward": np.r_[0.0, rewards[:k, i]],
-                    **{key: np.r_[0.0, np.stack(term_h[key])[:k, i]] for key in terms},
-                }
-            out.append(m)
-        return out
-    finally:
-        venv.close()
+# (metric key, header, format) of the table columns; the error unit is filled in per task
+TABLE_COLUMNS: tuple[tuple[str, str, str], ...] = (
+    ("rms_error", "RMS err ({u})", "{:.3f}"),
+    ("rms_error_bound", "bound ({u})", "{:.3f}"),  # lower bound from the vehicle's limits (bounds.py)
+    ("excess_over_bound", "excess ({u})", "{:.3f}"),  # RMS error - bound
+    ("rms_error_last", "RMS last 20 s ({u})", "{:.3f}"),
+    ("settling_time", "settling (s)", "{:.1f}"),
+    ("overshoot", "overshoot ({u})", "{:.3f}"),
+    ("rms_pitch", "RMS pitch (deg)", "{:.2f}"),
+    ("effort", "effort (N s)", "{:.1f}"),
+    ("return", "return", "{:.0f}"),
+)
+
+
+def format_table(summaries: Mapping[str, Mapping[str, Any]], unit: str | None = None, *,
+                 title: str | None = None) -> str:
+    """A fixed-width text table of :func:`summarize` results: one row per policy (``summaries`` maps its name to
+    its summary), mean ± std of each metric, then the settled / terminated / bounded fractions (bounded: the
+    episodes behind the bound and excess means). ``unit``: the error unit (default: the summaries' own);
+    ``title``: a first line."""
+    if unit is None:
+        unit = str(next(iter(summaries.values())).get("error_unit", "")) if summaries else ""
+    headers = ["policy", *[h.format(u=unit) for _, h, _ in TABLE_COLUMNS], "settled", "terminated", "bounded"]
+    rows = []
+    for name, s in summaries.items():
+        cells = [str(name)]
+        for key, _, fmt in TABLE_COLUMNS:
+            m, sd = s[key]["mean"], s[key]["std"]
+            cells.append("n/a" if not math.isfinite(m) else f"{fmt.format(m)} ± {fmt.format(sd)}")
+        cells += [f"{100 * s['settled_fraction']:.0f} %", f"{100 * s['terminated_fraction']:.0f} %",
+                  f"{100 * s.get('bounded_fraction', 0.0):.0f} %"]
+        rows.append(cells)
+    widths = [max(len(h), *(len(r[i]) for r in rows)) for i, h in enumerate(headers)]
+
+    def line(cells: list[str]) -> str:
+        pairs = enumerate(zip(cells, widths, strict=True))
+        return "  ".join(c.ljust(w) if i == 0 else c.rjust(w) for i, (c, w) in pairs)
+
+    body = [line(headers), line(["-" * w for w in widths]), *(line(r) for r in rows)]
+    return "\n".join([title, *body] if title else body)

@@ -17,11 +17,14 @@
 
 :class:`SB3VecEnv` (imported lazily: importing this module imports neither stable-baselines3 nor torch)
 adapts a vector env to :class:`stable_baselines3.common.vec_env.VecEnv`.
+
+:func:`make_vec_env` is the one factory of vector envs (evaluation, training and the CLI call it);
+:func:`make_sb3_vec_env` wraps it for SB3.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any, ClassVar
 
 import numpy as np
@@ -33,7 +36,10 @@ from .base import TaskCore, set_vehicle_states
 from .depth import DepthTask
 from .heading import HeadingTask
 
-__all__ = ["AutolycusVectorEnv", "DepthVectorEnv", "HeadingVectorEnv", "make_sb3_vec_env"]  # + SB3VecEnv (lazy)
+__all__ = [
+    "AutolycusVectorEnv", "DepthVectorEnv", "HeadingVectorEnv", "has_vector_entry_point", "make_sb3_vec_env",
+    "make_vec_env",
+]  # + SB3VecEnv (lazy)
 
 
 class AutolycusVectorEnv(VectorEnv):
@@ -354,16 +360,49 @@ def _sb3_class() -> Any:
     return _SB3_CLASS
 
 
-def make_sb3_vec_env(env_id: str, n_envs: int, seed: int | None = None, **kwargs: Any) -> Any:
-    """``SB3VecEnv(gymnasium.make_vec(env_id, n_envs, autoreset_mode="SameStep", **kwargs))``, seeded."""
+def has_vector_entry_point(env_id: str) -> bool:
+    """Whether the task registered under ``env_id`` has a batched ``vector_entry_point``."""
     import gymnasium
 
-    venv = gymnasium.make_vec(env_id, num_envs=n_envs, vectorization_mode="vector_entry_point",
-                              autoreset_mode=AutoresetMode.SAME_STEP, **kwargs)
-    sb3 = _sb3_class()(venv)
+    return gymnasium.spec(env_id).vector_entry_point is not None
+
+
+def make_vec_env(env_id: str, n_envs: int, env_kwargs: Mapping[str, Any] | None = None) -> VectorEnv:
+    """The one vector-env factory: ``n_envs`` copies of the task ``env_id`` (checked, with a suggestion for a
+    misspelt id) as a Gymnasium VectorEnv, the task's batched vector env when it has one, else a
+    ``SyncVectorEnv``. ``env_kwargs`` go to the env (``autoreset_mode`` included); a keyword the env rejects
+    raises ValueError naming the env id and the keywords."""
+    import gymnasium
+
+    from .controllers import check_env_id
+
+    check_env_id(env_id)
+    kwargs = dict(env_kwargs or {})
+    mode = "vector_entry_point" if has_vector_entry_point(env_id) else "sync"
+    try:
+        return gymnasium.make_vec(env_id, num_envs=n_envs, vectorization_mode=mode, **kwargs)
+    except TypeError as exc:
+        raise ValueError(f"env_kwargs {kwargs!r} rejected by {env_id}: {exc}") from exc
+
+
+def make_sb3_vec_env(env_id: str, n_envs: int, env_kwargs: Mapping[str, Any] | None = None,
+                     seed: int | None = None, *, lean: bool = False) -> Any:
+    """An SB3 ``VecEnv`` over ``n_envs`` vehicles, seeded (vehicle i: ``seed + i``): the task's batched vector env
+    (:func:`make_vec_env`, autoreset ``SAME_STEP``) through :class:`SB3VecEnv` when the task has a vector entry
+    point (``lean``: per-vehicle infos cut to what PPO needs, ``terminal_observation`` and
+    ``TimeLimit.truncated``; building the full info dicts of 128 vehicles costs several physics steps), else SB3's
+    ``DummyVecEnv`` of single envs (generic Gymnasium envs, for smoke checks)."""
+    if has_vector_entry_point(env_id):
+        kwargs = dict(env_kwargs or {})
+        kwargs.setdefault("autoreset_mode", AutoresetMode.SAME_STEP)
+        venv = _sb3_class()(make_vec_env(env_id, n_envs, kwargs), info_keys=() if lean else None)
+    else:
+        from stable_baselines3.common.env_util import make_vec_env as sb3_make_vec_env
+
+        venv = sb3_make_vec_env(env_id, n_envs=n_envs, env_kwargs=dict(env_kwargs or {}))
     if seed is not None:
-        sb3.seed(seed)
-    return sb3
+        venv.seed(seed)
+    return venv
 
 
 def __getattr__(name: str) -> Any:

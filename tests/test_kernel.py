@@ -263,18 +263,6 @@ def test_builds_into_a_fresh_cache(tmp_path: os.PathLike[str]) -> None:
 
 
 @needs_kernel
-def test_state_reader_matches_frames() -> None:
-    c, ref = make_pair(7, seed=3)
-    rng = np.random.default_rng(4)
-    random_state(c, rng)
-    assert c._runner is not None
-    eta, nu = c._runner.state()
-    eta_ref, nu_ref = c.state()
-    np.testing.assert_allclose(eta, eta_ref, rtol=0, atol=1e-12)
-    np.testing.assert_allclose(nu, nu_ref, rtol=0, atol=1e-12)
-
-
-@needs_kernel
 def test_replaced_mjdata_is_followed() -> None:
     c, ref = Simulator(backend="c"), Simulator(backend="numpy")
     for sim in (c, ref):

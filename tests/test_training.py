@@ -117,8 +117,8 @@ def test_overrides_are_validated_too() -> None:
 
 
 def test_unknown_env_id_suggests_closest() -> None:
-    with pytest.raises(ConfigError, match=r"unknown env id 'Autolycus-Dpth-v0'; did you mean 'Autolycus-Depth-v0'"):
-        check_env_id("Autolycus-Dpth-v0")
+    with pytest.raises(ValueError, match=r"unknown env id 'Autolycus-Dpth-v0'; did you mean 'Autolycus-Depth-v0'"):
+        check_env_id("Autolycus-Dpth-v0")  # the envs layer's check (training.config re-exports it)
     with pytest.raises(ConfigError, match=r"did you mean 'Autolycus-Heading-v0'"):
         resolve_config("Autolycus-Headng-v0")
 
@@ -167,9 +167,13 @@ def smoke_run(tmp_path_factory: pytest.TempPathFactory):
 
 
 def _returns(predictor, seeds=VAL_SEEDS) -> np.ndarray:
-    from autolycus_mj.training.train import episode_returns
+    from autolycus_mj.training.evaluation import BatchedEvaluator
 
-    return episode_returns(lambda o: predictor.predict(o)[0], DEPTH, seeds, SMOKE_ENV)
+    ev = BatchedEvaluator(DEPTH, seeds, SMOKE_ENV)
+    try:
+        return ev.rollout(predictor).returns
+    finally:
+        ev.close()
 
 
 def test_smoke_training_learns(smoke_run) -> None:
@@ -410,11 +414,12 @@ def test_compare_table_json_and_plot(tmp_path: Path) -> None:
 
 
 def test_format_table_lists_metrics() -> None:
-    from autolycus_mj.training.evaluation import compare, format_table
+    from autolycus_mj.training.evaluation import compare, comparison_table
 
     res = compare(DEPTH, ["pid"], 2, env_kwargs={"randomize": True, "max_episode_steps": 50})
-    table = format_table(res)
-    for header in ("RMS error (m)", "settling (s)", "overshoot (m)", "RMS pitch (deg)", "effort (N s)"):
+    table = comparison_table(res)
+    assert table.splitlines()[0].startswith(f"{DEPTH}: 2 held-out episodes")
+    for header in ("RMS err (m)", "settling (s)", "overshoot (m)", "RMS pitch (deg)", "effort (N s)"):
         assert header in table
     assert table.splitlines()[-1].startswith("pid")
     assert math.isfinite(res["policies"]["pid"]["summary"]["effort"]["mean"])

@@ -157,7 +157,7 @@ def _check_report_paths(outputs: list[Path], policies: list[str]) -> None:
 
 def _compare(args: argparse.Namespace) -> int:
     from .config import TEST_SEED_BASE, check_env_id
-    from .evaluation import compare, format_table, plot_comparison, write_json
+    from .evaluation import compare, comparison_table, plot_comparison, write_json
 
     check_env_id(args.env)
     if args.episodes < 1:
@@ -173,7 +173,7 @@ def _compare(args: argparse.Namespace) -> int:
         print(f"plant: {plant.describe()}")
     seed_base = TEST_SEED_BASE if args.seed_base is None else args.seed_base
     results = compare(args.env, args.policies, args.episodes, seed_base=seed_base, env_kwargs=env_kwargs)
-    print(format_table(results))
+    print(comparison_table(results))
     if args.json:
         write_json(results, args.json)
         print(f"wrote {args.json}")

@@ -5,7 +5,8 @@ env id, a user ``--config`` file's section for the env id, then explicit overrid
 value is checked: an unknown key or an out-of-range value raises :class:`ConfigError` naming the key, the value
 and the file, with a ``difflib`` suggestion for misspelt keys and env ids.
 
-This module imports only the standard library and numpy-free gymnasium registry look-ups, so the CLI stays cheap.
+This module imports only the standard library, so the CLI stays cheap; the env-id check is the envs layer's
+(:func:`autolycus_mj.envs.controllers.check_env_id`, imported when a config is resolved).
 """
 
 from __future__ import annotations
@@ -27,7 +28,6 @@ __all__ = [
     "TEST_SEED_BASE",
     "ConfigError",
     "TrainConfig",
-    "check_env_id",
     "load_hyperparams",
     "resolve_config",
 ]
@@ -262,28 +262,14 @@ def _validate(v: dict[str, Any], where: str) -> None:
             raise bad(key, "must be a table of keyword arguments for the environment")
 
 
-def _registered_env_ids() -> list[str]:
-    import gymnasium
+def __getattr__(name: str) -> Any:
+    """``check_env_id`` is the envs layer's (:func:`autolycus_mj.envs.controllers.check_env_id`), imported on first
+    use so that importing this module stays cheap."""
+    if name == "check_env_id":
+        from autolycus_mj.envs.controllers import check_env_id
 
-    try:
-        import autolycus_mj.envs  # noqa: F401  (registers the Autolycus tasks)
-    except ImportError:
-        pass
-    return list(gymnasium.registry.keys())
-
-
-def check_env_id(env_id: str) -> str:
-    """``env_id`` if Gymnasium knows it, else :class:`ConfigError` suggesting the closest registered id."""
-    ids = _registered_env_ids()
-    if env_id in ids:
-        return env_id
-    autolycus = [i for i in ids if i.startswith("Autolycus")]
-    close = difflib.get_close_matches(env_id, autolycus, n=1, cutoff=0.3) or difflib.get_close_matches(
-        env_id, ids, n=1, cutoff=0.6
-    )
-    hint = f"; did you mean {close[0]!r}?" if close else ""
-    listed = f" (Autolycus tasks: {', '.join(sorted(autolycus))})" if autolycus else ""
-    raise ConfigError(f"unknown env id {env_id!r}{hint}{listed}")
+        return check_env_id
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def load_hyperparams(path: str | Path | None = None) -> dict[str, dict[str, Any]]:
@@ -312,7 +298,12 @@ def resolve_config(
 ) -> TrainConfig:
     """The validated :class:`TrainConfig` for ``env_id`` (see the module docstring for the resolution order)."""
     if check_env:
-        check_env_id(env_id)
+        from autolycus_mj.envs.controllers import check_env_id
+
+        try:
+            check_env_id(env_id)
+        except ValueError as exc:
+            raise ConfigError(str(exc)) from exc
     values = copy.deepcopy(DEFAULTS)
     sources = ["defaults"]
     packaged = load_hyperparams()

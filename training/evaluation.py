@@ -18,87 +18,52 @@ from autolycus_mj.atomic import atomic_output
 from .config import TEST_SEED_BASE
 
 __all__ = [
-    "TABLE_COLUMNS",
     "BatchedEvaluator",
     "compare",
+    "comparison_table",
     "evaluate_summary",
-    "format_table",
     "plot_comparison",
     "summary_of",
     "write_json",
 ]
 
-# (metric key, header, format) for the table; the error unit is filled in per task
-TABLE_COLUMNS: tuple[tuple[str, str, str], ...] = (
-    ("rms_error", "RMS error ({u})", "{:.3f}"),
-    ("rms_error_bound", "bound ({u})", "{:.3f}"),  # lower bound from the vehicle's limits (envs/bounds.py)
-    ("excess_over_bound", "excess ({u})", "{:.3f}"),  # RMS error - bound
-    ("rms_error_last", "RMS last 20 s ({u})", "{:.3f}"),
-    ("settling_time", "settling (s)", "{:.1f}"),
-    ("overshoot", "overshoot ({u})", "{:.3f}"),
-    ("rms_pitch", "RMS pitch (deg)", "{:.2f}"),
-    ("effort", "effort (N s)", "{:.1f}"),
-    ("return", "return", "{:.0f}"),
-)
-
-
 class BatchedEvaluator:
     """One episode per seed, all side by side, in a vector env built once and reused (building the MuJoCo model
     of N vehicles costs seconds, so the periodic evaluation during training keeps one).
 
-    Per-episode metrics are ``envs.metrics.episode_metrics`` of the same quantities as
-    ``envs.metrics.evaluate_policy`` (which builds a new env per call); the tests check both agree.
+    The rollout and its metrics are ``envs.metrics.run_episodes`` (the one evaluation loop, also behind
+    ``envs.metrics.evaluate_policy``, which builds a new env per call). ``bounds``: also the physical error
+    bound (off by default: it adds about a fifth to each periodic evaluation; its metrics are then NaN). On an
+    env that is not an Autolycus task :meth:`summary` gives the mean and std of the returns only.
     """
 
-    def __init__(self, env_id: str, seeds: Sequence[int], env_kwargs: Mapping[str, Any] | None = None) -> None:
-        from .train import make_gym_vec_env
+    def __init__(self, env_id: str, seeds: Sequence[int], env_kwargs: Mapping[str, Any] | None = None, *,
+                 bounds: bool = False) -> None:
+        from autolycus_mj.envs.vector import make_vec_env
 
+        self.bounds = bool(bounds)
         self.env_id, self.seeds = env_id, [int(s) for s in seeds]
         if not self.seeds:
             raise ValueError("need at least one episode")
-        self.venv = make_gym_vec_env(env_id, len(self.seeds), dict(env_kwargs or {}))
-        inner = self.venv.unwrapped
-        self.err_key = inner.task.ERROR_KEY
-        self.dt = float(inner.dt)
+        self.venv = make_vec_env(env_id, len(self.seeds), env_kwargs)
+
+    def rollout(self, policy: Any, deterministic: bool = True) -> Any:
+        """The :class:`~autolycus_mj.envs.metrics.EpisodeBatch` of ``policy`` on the seeds (the env reused)."""
+        from autolycus_mj.envs.metrics import run_episodes
+
+        return run_episodes(self.venv, policy, self.seeds, deterministic=deterministic, bounds=self.bounds)
 
     def run(self, policy: Any, deterministic: bool = True) -> list[dict[str, Any]]:
-        from autolycus_mj.envs.metrics import BANDS, UNITS, episode_metrics
-
-        n, key = len(self.seeds), self.err_key
-        scale = 180.0 / math.pi if key == "heading_error" else 1.0
-        obs, info = self.venv.reset(seed=self.seeds)
-        err, pitch, spd = [info[key] * scale], [info["pitch"]], [info["target_speed"] - info["speed"]]
-        thrust, rew = [], []
-        alive = np.ones(n, dtype=bool)
-        length = np.zeros(n, dtype=int)
-        term_any = np.zeros(n, dtype=bool)
-        start = np.ones(n, dtype=bool)
-        state = None
-        while alive.any():
-            action, state = policy.predict(obs, state=state, episode_start=start, deterministic=deterministic)
-            start = np.zeros(n, dtype=bool)
-            obs, r, term, trunc, info = self.venv.step(np.asarray(action, dtype=np.float32).reshape(n, -1))
-            err.append(info[key] * scale)
-            pitch.append(info["pitch"])
-            spd.append(info["target_speed"] - info["speed"])
-            thrust.append(info["thrust"])
-            rew.append(np.asarray(r, float))
-            length += alive
-            term_any |= alive & term
-            alive &= ~(term | trunc)
-        e, p, sp, th, rw = map(np.stack, (err, pitch, spd, thrust, rew))
-        out = []
-        for i in range(n):
-            k = int(length[i])
-            m = episode_metrics(np.arange(k + 1) * self.dt, e[: k + 1, i], p[: k + 1, i], th[:k, i], sp[: k + 1, i],
-                                rw[:k, i], dt=self.dt, band=BANDS[key], terminated=bool(term_any[i]))
-            m["seed"] = self.seeds[i]
-            m["error_unit"] = UNITS[key]
-            out.append(m)
-        return out
+        """Per-episode metrics (``envs.metrics.episode_metrics``, with seed, error unit and initial error)."""
+        return self.rollout(policy, deterministic).metrics()
 
     def summary(self, policy: Any) -> dict[str, Any]:
-        return summary_of(self.run(policy))
+        """:func:`summary_of` the episodes on an Autolycus task; elsewhere mean/std of the returns."""
+        batch = self.rollout(policy)
+        if batch.error_key is None:
+            ret = batch.returns
+            return {"mean_return": float(ret.mean()), "std_return": float(ret.std()), "episodes": len(self.seeds)}
+        return summary_of(batch.metrics())
 
     def close(self) -> None:
         self.venv.close()
@@ -167,30 +132,14 @@ def compare(
     return out
 
 
-def format_table(results: Mapping[str, Any]) -> str:
-    """A fixed-width table: one row per policy, mean ± std of each metric over the episodes."""
-    pols = results["policies"]
-    unit = next(iter(pols.values()))["summary"].get("error_unit", "") if pols else ""
-    headers = ["policy", *[h.format(u=unit) for _, h, _ in TABLE_COLUMNS], "settled", "terminated", "bounded"]
-    rows = []
-    for name, r in pols.items():
-        s = r["summary"]
-        cells = [name]
-        for key, _, fmt in TABLE_COLUMNS:
-            m, sd = s[key]["mean"], s[key]["std"]
-            cells.append("n/a" if not math.isfinite(m) else f"{fmt.format(m)} ± {fmt.format(sd)}")
-        cells += [f"{100 * s['settled_fraction']:.0f} %", f"{100 * s['terminated_fraction']:.0f} %",
-                  f"{100 * s.get('bounded_fraction', 0.0):.0f} %"]  # episodes behind the bound/excess means
-        rows.append(cells)
-    widths = [max(len(h), *(len(r[i]) for r in rows)) for i, h in enumerate(headers)]
-
-    def line(cells: list[str]) -> str:
-        pairs = enumerate(zip(cells, widths, strict=True))
-        return "  ".join(c.ljust(w) if i == 0 else c.rjust(w) for i, (c, w) in pairs)
+def comparison_table(results: Mapping[str, Any]) -> str:
+    """The :func:`compare` results as text: a title line (env id, episodes, seeds, env kwargs), then
+    ``envs.metrics.format_table`` of the policies' summaries."""
+    from autolycus_mj.envs.metrics import format_table
 
     title = (f"{results['env_id']}: {results['episodes']} held-out episodes (seeds {results['seeds']}), "
              f"env_kwargs {results['env_kwargs']}; mean ± std; settling time over settled episodes")
-    return "\n".join([title, line(headers), line(["-" * w for w in widths]), *(line(r) for r in rows)])
+    return format_table({name: r["summary"] for name, r in results["policies"].items()}, title=title)
 
 
 def write_json(results: Mapping[str, Any], path: str | Path) -> None:

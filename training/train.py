@@ -46,8 +46,6 @@ from .config import EVAL_SEED_BASE, MAX_TRAIN_SEED, TrainConfig
 __all__ = [
     "TrainResult",
     "atomic_write_json",
-    "episode_returns",
-    "make_sb3_vec_env",
     "space_summary",
     "train",
 ]
@@ -110,81 +108,6 @@ def _versions() -> dict[str, str]:
         except md.PackageNotFoundError:
             out[dist] = "not installed"
     return out
-
-
-# ------------------------------------------------------------------------------------------------------ envs
-
-
-def _has_vector_entry_point(env_id: str) -> bool:
-    import gymnasium
-
-    return gymnasium.spec(env_id).vector_entry_point is not None
-
-
-def make_gym_vec_env(env_id: str, n_envs: int, env_kwargs: dict[str, Any] | None = None) -> Any:
-    """A Gymnasium VectorEnv: the task's batched vector env when it has one, else a SyncVectorEnv."""
-    import gymnasium
-
-    kwargs = dict(env_kwargs or {})
-    mode = "vector_entry_point" if _has_vector_entry_point(env_id) else "sync"
-    try:
-        return gymnasium.make_vec(env_id, num_envs=n_envs, vectorization_mode=mode, **kwargs)
-    except TypeError as exc:
-        raise ValueError(f"env_kwargs {kwargs!r} rejected by {env_id}: {exc}") from exc
-
-
-def make_sb3_vec_env(
-    env_id: str, n_envs: int, env_kwargs: dict[str, Any] | None = None, seed: int | None = None, lean: bool = True
-) -> Any:
-    """An SB3 VecEnv over ``n_envs`` vehicles: the task's batched vector env through ``envs.vector.SB3VecEnv``
-    (``lean``: infos cut to what PPO needs) when the task has a vector entry point, else SB3's DummyVecEnv
-    (generic Gymnasium envs, for smoke checks). Vehicle i is seeded ``seed + i``."""
-    if _has_vector_entry_point(env_id):
-        from gymnasium.vector import AutoresetMode
-
-        from autolycus_mj.envs.vector import SB3VecEnv
-
-        kwargs = dict(env_kwargs or {})
-        kwargs.setdefault("autoreset_mode", AutoresetMode.SAME_STEP)
-        # lean: no per-vehicle info entries beyond what the adapter adds for PPO (terminal_observation,
-        # TimeLimit.truncated); building the full info dicts of 128 vehicles costs several physics steps
-        venv = SB3VecEnv(make_gym_vec_env(env_id, n_envs, kwargs), info_keys=() if lean else None)
-    else:
-        from stable_baselines3.common.env_util import make_vec_env
-
-        venv = make_vec_env(env_id, n_envs=n_envs, env_kwargs=dict(env_kwargs or {}))
-    if seed is not None:
-        venv.seed(seed)
-    return venv
-
-
-def episode_returns(
-    predict: Callable[[np.ndarray], np.ndarray],
-    env_id: str,
-    seeds: Sequence[int],
-    env_kwargs: dict[str, Any] | None = None,
-    max_steps: int = 100_000,
-) -> np.ndarray:
-    """Undiscounted return of one episode per seed, all run side by side in one vector env.
-
-    ``predict`` maps a batch of raw observations to a batch of actions. Episode k is reset with ``seeds[k]``;
-    only its first episode counts (steps after its end are masked).
-    """
-    venv = make_gym_vec_env(env_id, len(seeds), env_kwargs)
-    try:
-        obs, _ = venv.reset(seed=[int(s) for s in seeds])
-        total = np.zeros(len(seeds))
-        alive = np.ones(len(seeds), dtype=bool)
-        for _ in range(max_steps):
-            action = np.asarray(predict(obs))
-            obs, reward, terminated, truncated, _ = venv.step(action)
-            total += np.where(alive, np.asarray(reward, dtype=float), 0.0)
-            alive &= ~(np.asarray(terminated) | np.asarray(truncated))
-            if not alive.any():
-                break
-        return total
-    finally:
-        venv.close()
 
 
 # ------------------------------------------------------------------------------------------------- callbacks
@@ -278,8 +201,8 @@ def _linear(start: float) -> Callable[[float], float]:
 
 
 def default_evaluator(cfg: TrainConfig, seeds: Sequence[int]) -> Callable[[Any], dict[str, Any]]:
-    """Returns ``evaluate(model) -> dict`` on one episode per seed: for the Autolycus tasks the tracking metrics
-    (``evaluation.BatchedEvaluator``, env built once), else the mean/std return."""
+    """Returns ``evaluate(model) -> dict`` on one episode per seed (``evaluation.BatchedEvaluator``, env built at
+    the first evaluation and kept): for the Autolycus tasks the tracking metrics, else the mean/std return."""
     from .policies import PPOPredictor
 
     env_kwargs = {**cfg.env_kwargs, **cfg.eval_env_kwargs}
@@ -287,14 +210,11 @@ def default_evaluator(cfg: TrainConfig, seeds: Sequence[int]) -> Callable[[Any],
 
     def evaluate(model: Any) -> dict[str, Any]:
         predictor = PPOPredictor.from_model(model, model.get_vec_normalize_env(), env_id=cfg.env_id)
-        if cfg.env_id.startswith("Autolycus"):
-            if not runner:
-                from .evaluation import BatchedEvaluator
+        if not runner:
+            from .evaluation import BatchedEvaluator
 
-                runner.append(BatchedEvaluator(cfg.env_id, seeds, env_kwargs))
-            return runner[0].summary(predictor)
-        ret = episode_returns(lambda o: predictor.predict(o)[0], cfg.env_id, seeds, env_kwargs)
-        return {"mean_return": float(ret.mean()), "std_return": float(ret.std()), "episodes": len(seeds)}
+            runner.append(BatchedEvaluator(cfg.env_id, seeds, env_kwargs))
+        return runner[0].summary(predictor)
 
     return evaluate
 
@@ -357,6 +277,8 @@ def _train_locked(
     from stable_baselines3.common.callbacks import CallbackList
     from stable_baselines3.common.vec_env import VecNormalize
 
+    from autolycus_mj.envs.vector import make_sb3_vec_env
+
     seed = cfg.seed if cfg.seed is not None else secrets.randbelow(MAX_TRAIN_SEED - cfg.n_envs + 1)
     cfg = dataclasses.replace(cfg, seed=seed)
     steps = rounded_timesteps(cfg)
@@ -371,7 +293,7 @@ def _train_locked(
     torch.set_num_threads(cfg.torch_threads)
     t0 = time.perf_counter()  # the training clock: env construction, model set-up, rollouts, updates, evaluations
     started = time.strftime("%Y-%m-%dT%H:%M:%S%z")
-    venv = make_sb3_vec_env(cfg.env_id, cfg.n_envs, cfg.env_kwargs, seed=seed)
+    venv = make_sb3_vec_env(cfg.env_id, cfg.n_envs, cfg.env_kwargs, seed=seed, lean=True)
     try:
         norm = cfg.normalize
         vecnorm = None
