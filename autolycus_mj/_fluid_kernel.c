@@ -6,55 +6,38 @@
  *
  * Per vehicle, from the free-joint state (qpos 7, qvel 6, MuJoCo z-up frames) and the acting thrust (4):
  *   R      SNAME body-to-earth rotation from the quaternion (w, x, -y, -z)
- *   nu     SNAME body velocity; nu_r = nu - R^T v_current
+ *   nu     SNAME body velocity; nu_r = nu - R^T v_water (v_water: the effects' afk_water hooks)
  *   tau    = T thrust + damping(nu_r) + restoring(R, depth) - C_A(nu_r) nu_r - C_RB(nu) nu - M_A a_c
  *   nu_dot = (M_RB + M_A)^-1 tau
  *   app    = tau - [W down, r_g x W down] + C_RB(nu) nu - M_A nu_dot
  *   qfrc   = [F (R app_f), F app_m],  F = diag(1, -1, -1)
  *
- * The parameter vector is [shared block (AFK_NSHARED) | vehicle 0 (AFK_NPER) | vehicle 1 | ...]; the layout
- * below is mirrored by kernel.pack(). Change AFK_ABI whenever it changes.
+ * The parameter vector is [shared block (AFK_NSHARED) | vehicle 0 (AFK_NPER) | vehicle 1 | ...], the effect state
+ * [vehicle 0 (AFK_NSTATE) | ...]. Their layout (the S_*, P_*, E_* offsets), AFK_LAYOUT_HASH and the effects' hook
+ * functions afk_water() and afk_advance() are NOT written here: autolycus_mj/kernel.py generates them from its
+ * LAYOUT (the effect modules' slots, autolycus_mj/effects/) into a header it puts in front of this file at build
+ * time. Change AFK_ABI whenever the interface of this file (functions, afk_ctx) changes.
  *
  * afk_run() additionally loops over physics steps, calling MuJoCo's mj_step through a function pointer that
  * the Python side takes from the already-loaded libmujoco, and checks the state after every step.
  */
 
+#ifndef AFK_LAYOUT_HASH
+#error "compile through autolycus_mj/kernel.py: the parameter layout is generated from the effect registry"
+#endif
+
 #include <math.h>
 #include <stddef.h>
+#include <stdint.h>
 
-#define AFK_ABI 8
-
-/* shared block */
-#define S_MASS 0
-#define S_RG 1       /* 3 */
-#define S_INERTIA 4  /* 3x3 row-major, about the origin */
-#define S_RB 13      /* 3 */
-#define S_TM 16      /* 6x4 row-major thrust matrix */
-#define S_WEIGHT 40
-#define AFK_NSHARED 41
-
-/* per-vehicle block */
-#define P_MINV 0     /* 6x6 (M_RB + M_A)^-1 */
-#define P_MA 36      /* 6x6 M_A */
-#define P_QUAD 72    /* 6: Xuu Yvv Zww Kpp Mqq Nrr */
-#define P_CROSS 78   /* 2: Mww Nvv */
-#define P_LIN 80     /* 6: Xu Yv Zw Kp Mq Nr (+ linear_damping effect) */
-#define P_BUOY 86    /* B = W - ballast */
-#define P_DB 87      /* buoyancy_offset.dB */
-#define P_DBDZ 88    /* buoyancy_depth.dB_dz */
-#define P_Z0 89      /* buoyancy_depth.z0 */
-#define P_CUR 90     /* 3: earth-frame current (SNAME) */
-#define P_CG 93      /* 3: cg_offset */
-#define P_GAIN 96    /* 4: thrust_gain */
-#define P_ETA 100    /* reverse_thrust_loss.eta */
-#define P_ALPHA 101  /* thruster_lag: 1 - exp(-dt / tau), 1 where tau = 0 */
-#define P_TERMS 102  /* AFK_NSLOTS x (feature id, dof, coefficient): force terms (autolycus_mj/force_terms.py) */
-#define AFK_NSLOTS 8 /* force_terms.MAX_SLOTS */
-#define AFK_NPER (P_TERMS + 3 * AFK_NSLOTS)
+#define AFK_ABI 9
+#define AFK_ESTRIDE (AFK_NSTATE > 0 ? AFK_NSTATE : 1) /* state values per vehicle in memory */
 
 int afk_abi(void) { return AFK_ABI; }
 int afk_nshared(void) { return AFK_NSHARED; }
 int afk_nper(void) { return AFK_NPER; }
+int afk_nstate(void) { return AFK_NSTATE; }
+uint64_t afk_layout_hash(void) { return AFK_LAYOUT_HASH; }
 
 static inline void cross3(const double *a, const double *b, double *out) {
     out[0] = a[1] * b[2] - a[2] * b[1];
@@ -121,9 +104,9 @@ static inline double term_feature(int id, const double *nr, double depth, const 
     }
 }
 
-/* One vehicle. tau_out may be NULL. */
-static void vehicle_forces(const double *S, const double *P, const double *qp, const double *qv, const double *th,
-                           double *qfrc, double *nudot, double *tau_out) {
+/* One vehicle (parameters P, effect state E). tau_out may be NULL. */
+static void vehicle_forces(const double *S, const double *P, const double *E, const double *qp, const double *qv,
+                           const double *th, double *qfrc, double *nudot, double *tau_out) {
     double R[9];
     sname_rotation(qp, R);
     const double depth = -qp[2];
@@ -136,12 +119,19 @@ static void vehicle_forces(const double *S, const double *P, const double *qp, c
     for (int i = 0; i < 6; i++) nr[i] = nu[i];
 
     const double *ma = P + P_MA;
-    const double *cur = P + P_CUR;
-    if (cur[0] != 0.0 || cur[1] != 0.0 || cur[2] != 0.0) {
+    double cur[3] = {0, 0, 0}, dcur[3] = {0, 0, 0};
+    afk_water(P, E, depth, cur, dcur);
+    if (cur[0] != 0.0 || cur[1] != 0.0 || cur[2] != 0.0 || dcur[0] != 0.0 || dcur[1] != 0.0 || dcur[2] != 0.0) {
         double vc[3], ac[3];
         for (int i = 0; i < 3; i++) vc[i] = R[i] * cur[0] + R[3 + i] * cur[1] + R[6 + i] * cur[2];
         for (int i = 0; i < 3; i++) nr[i] -= vc[i];
         cross3(nu + 3, vc, ac); /* a_c = w x v_c: body-frame rate of change of the current */
+        if (dcur[0] != 0.0 || dcur[1] != 0.0 || dcur[2] != 0.0) {
+            /* the water's change along the path: dv/dz * dz/dt (earth frame), in body axes */
+            const double zdot = R[6] * nu[0] + R[7] * nu[1] + R[8] * nu[2];
+            const double aw[3] = {dcur[0] * zdot, dcur[1] * zdot, dcur[2] * zdot};
+            for (int i = 0; i < 3; i++) ac[i] -= R[i] * aw[0] + R[3 + i] * aw[1] + R[6 + i] * aw[2];
+        }
         for (int i = 0; i < 6; i++) extra[i] = -(ma[6 * i] * ac[0] + ma[6 * i + 1] * ac[1] + ma[6 * i + 2] * ac[2]);
     }
 
@@ -162,7 +152,7 @@ static void vehicle_forces(const double *S, const double *P, const double *qp, c
     const double *down = R + 6; /* earth z (down) in body axes */
     double dz = depth - P[P_Z0];
     if (!(dz > 0.0)) dz = dz != dz ? dz : 0.0; /* np.maximum(dz, 0) (propagates NaN) */
-    const double b = P[P_BUOY] + P[P_DB] - P[P_DBDZ] * dz;
+    const double b = P[P_BUOY] - P[P_DBDZ] * dz + P[P_DB]; /* registry order: buoyancy_depth, buoyancy_offset */
     const double W = S[S_WEIGHT];
     double fb[3], fw[3], rst[6], mb[3], moff[3], mw[3];
     for (int i = 0; i < 3; i++) {
@@ -226,16 +216,18 @@ static void vehicle_forces(const double *S, const double *P, const double *qp, c
 
 /*
  * The fluid forces of n vehicles as free-joint generalized forces.
- * params: [shared | n x per-vehicle], nparams = AFK_NSHARED + n AFK_NPER (checked: returns -1 if not).
+ * params: [shared | n x per-vehicle], nparams = AFK_NSHARED + n AFK_NPER (checked: returns -1 if not);
+ * state: n x AFK_NSTATE effect state (read only here; n x 1 when AFK_NSTATE is 0).
  * qpos (n x 7), qvel (n x 6), thrust (n x 4) acting thrust; out: qfrc (n x 6), nudot (n x 6),
  * tau (n x 6, SNAME tau_other; may be NULL). Returns 0.
  */
 int afk_fluid_qfrc(int n, const double *qpos, const double *qvel, const double *thrust, const double *params,
-                   int nparams, double *qfrc, double *nudot, double *tau) {
+                   int nparams, const double *state, double *qfrc, double *nudot, double *tau) {
     if (nparams != AFK_NSHARED + n * AFK_NPER) return -1;
     const double *S = params, *P = params + AFK_NSHARED;
     for (int k = 0; k < n; k++)
-        vehicle_forces(S, P + (size_t)k * AFK_NPER, qpos + 7 * (size_t)k, qvel + 6 * (size_t)k,
+        vehicle_forces(S, P + (size_t)k * AFK_NPER, state + (size_t)k * AFK_ESTRIDE, qpos + 7 * (size_t)k,
+                       qvel + 6 * (size_t)k,
                        thrust + 4 * (size_t)k, qfrc + 6 * (size_t)k, nudot + 6 * (size_t)k,
                        tau ? tau + 6 * (size_t)k : NULL);
     return 0;
@@ -308,6 +300,7 @@ typedef struct {
     const double *command;      /* n x 4 */
     double *thrust;             /* n x 4, in/out */
     double *nudot;              /* n x 6, out */
+    double *state;              /* n x AFK_NSTATE effect state, in/out (advanced every physics step) */
     void *const *const *guards; /* addresses of global callback pointers that must be NULL or ... */
     void *const *guard_values;  /* ... these values (MuJoCo's own, e.g. its mjcb_time timer) to step here */
     int bad;                    /* out: -1, or the vehicle that failed the check after the last step */
@@ -315,6 +308,12 @@ typedef struct {
 } afk_ctx;
 
 int afk_ctx_size(void) { return (int)sizeof(afk_ctx); }
+
+static void advance_state(afk_ctx *c) {
+    if (AFK_NSTATE == 0) return;
+    const double *P = c->params + AFK_NSHARED;
+    for (int k = 0; k < c->n; k++) afk_advance(P + (size_t)k * AFK_NPER, c->state + (size_t)k * AFK_ESTRIDE);
+}
 
 static void update_thrust(afk_ctx *c) {
     if (c->thrust_mode == AFK_THRUST_GIVEN) return;
@@ -332,9 +331,10 @@ static void update_thrust(afk_ctx *c) {
 }
 
 /*
- * stepping != 0: advance nsteps physics steps: [thrust update, fluid forces -> qfrc_applied, mj_step, check]
+ * stepping != 0: advance nsteps physics steps: [thrust update, effect-state step, fluid forces -> qfrc_applied,
+ * mj_step, check]
  * each, stopping after a step that fails the check. Returns the steps taken; sets c->bad and c->steps.
- * stepping == 0: only the first two, once (nsteps ignored); returns 0.
+ * stepping == 0: only the first three, once (nsteps ignored); returns 0.
  * Returns -2 without doing anything if a guarded global callback is set to something other than MuJoCo's own
  * (a Python callback may have been installed: the caller then steps through the bindings),
  * -1 on a parameter-size mismatch.
@@ -346,7 +346,9 @@ int afk_run(afk_ctx *c, int nsteps, int stepping) {
     const double *S = c->params, *P = c->params + AFK_NSHARED;
     if (!stepping) {
         update_thrust(c);
-        afk_fluid_qfrc(c->n, c->qpos, c->qvel, c->thrust, c->params, c->nparams, c->qfrc_applied, c->nudot, NULL);
+        advance_state(c);
+        afk_fluid_qfrc(c->n, c->qpos, c->qvel, c->thrust, c->params, c->nparams, c->state, c->qfrc_applied, c->nudot,
+                       NULL);
         return 0;
     }
     if (c->step == NULL) return -1;
@@ -354,8 +356,9 @@ int afk_run(afk_ctx *c, int nsteps, int stepping) {
         if (*c->guards[g] != NULL && *c->guards[g] != c->guard_values[g]) return -2;
     for (int s = 0; s < nsteps; s++) {
         update_thrust(c);
+        advance_state(c);
         for (int k = 0; k < c->n; k++)
-            vehicle_forces(S, P + (size_t)k * AFK_NPER, c->qpos + 7 * (size_t)k, c->qvel + 6 * (size_t)k,
+            vehicle_forces(S, P + (size_t)k * AFK_NPER, c->state + (size_t)k * AFK_ESTRIDE, c->qpos + 7 * (size_t)k, c->qvel + 6 * (size_t)k,
                            c->thrust + 4 * (size_t)k, c->qfrc_applied + 6 * (size_t)k, c->nudot + 6 * (size_t)k,
                            NULL);
         c->step(c->m, c->d);

@@ -15,11 +15,12 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 from . import force_terms
-from .effects import EffectArrays
+from .effects import REGISTRY, EffectArrays
 from .vehicle import Coefficients
 
 __all__ = [
@@ -79,9 +80,9 @@ class HydroParams:
     k_added: np.ndarray  # (N, 6, 6) M_A (M_RB + M_A)^-1
     quad: np.ndarray  # (N, 6) Xuu Yvv Zww Kpp Mqq Nrr
     cross: np.ndarray  # (N, 2) Mww Nvv
-    linear: np.ndarray  # (N, 6) Xu Yv Zw Kp Mq Nr (vehicle file + linear_damping effect)
+    linear: np.ndarray  # (N, 6) Xu Yv Zw Kp Mq Nr (vehicle file + the effects' linear_damping hooks)
     weight: float  # W = m g (N)
-    buoyancy: np.ndarray  # (N,) B = W - ballast (N), before depth/offset effects
+    buoyancy: np.ndarray  # (N,) B = W - ballast (N), before the effects' buoyancy hooks
     r_b: np.ndarray  # (3,) m, centre of buoyancy
     thrust_matrix: np.ndarray  # (6, n_thrusters)
     effects: EffectArrays
@@ -102,7 +103,7 @@ class HydroParams:
         thrust_matrix: np.ndarray,
         effects: EffectArrays,
     ) -> HydroParams:
-        n = effects.gain.shape[0]
+        n = effects.n
         cs = [coefficients] * n if isinstance(coefficients, Coefficients) else list(coefficients)
         if len(cs) != n:
             raise ValueError(f"got {len(cs)} coefficient sets for {n} vehicles")
@@ -119,7 +120,9 @@ class HydroParams:
         inv = np.linalg.inv(m_tot)
         quad = np.array([[c.Xuu, c.Yvv, c.Zww, c.Kpp, c.Mqq, c.Nrr] for c in cs], dtype=float)
         cross = np.array([[c.Mww, c.Nvv] for c in cs], dtype=float)
-        lin = np.array([[c.Xu, c.Yv, c.Zw, c.Kp, c.Mq, c.Nr] for c in cs], dtype=float) + effects.linear
+        lin = np.array([[c.Xu, c.Yv, c.Zw, c.Kp, c.Mq, c.Nr] for c in cs], dtype=float)
+        for e in _HOOKS["linear_damping"]:
+            lin = lin + e.linear_damping(effects)
         weight = rigid.mass * g
         buoy = weight - np.broadcast_to(np.asarray(ballast, dtype=float), (n,)).copy()
         return cls(
@@ -166,9 +169,11 @@ def damping(params: HydroParams, nu_r: np.ndarray) -> np.ndarray:
 
 
 def buoyancy_force(params: HydroParams, depth: np.ndarray) -> np.ndarray:
-    """Buoyancy B (N,) including the buoyancy_depth and buoyancy_offset effects."""
-    e = params.effects
-    return params.buoyancy + e.dB - e.dB_dz * np.maximum(depth - e.z0, 0.0)
+    """Buoyancy B (N,) including the effects' buoyancy hooks (buoyancy_offset, buoyancy_depth)."""
+    b = params.buoyancy
+    for e in _HOOKS["buoyancy"]:
+        b = b + e.buoyancy(params.effects, depth)
+    return b
 
 
 def restoring(
@@ -185,17 +190,30 @@ def restoring(
     f_b = -b[..., None] * down
     tau = np.concatenate([f_b, _cross(params.r_b, f_b)], axis=-1)
     f_w = params.weight * down
-    off = params.effects.cg_offset
-    tau[..., 3:6] += _cross(off, f_w)
+    for e in _HOOKS["restoring_moment"]:
+        tau[..., 3:6] += e.restoring_moment(params.effects, f_w)
     if include_weight:
         tau[..., 0:3] += f_w
         tau[..., 3:6] += _cross(params.rigid.r_g, f_w)
     return tau
 
 
-def current_body(params: HydroParams, r_s: np.ndarray) -> np.ndarray:
-    """Water velocity in body axes (N, 3) for the earth-frame current."""
-    return np.einsum("nji,nj->ni", r_s, params.effects.current)
+def water_velocity(params: HydroParams, depth: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Earth-frame water velocity (N, 3) and its depth gradient d/dz (N, 3): the sum of the effects' water
+    hooks (current, ocean_current) at ``depth``."""
+    n = params.n
+    cur, dcur = np.zeros((n, 3)), np.zeros((n, 3))
+    for e in _HOOKS["water"]:
+        v, dv = e.water(params.effects, depth)
+        cur = cur + v
+        dcur = dcur + dv
+    return cur, dcur
+
+
+def current_body(params: HydroParams, r_s: np.ndarray, depth: np.ndarray | None = None) -> np.ndarray:
+    """Water velocity in body axes (N, 3) (at ``depth``; default 0 m)."""
+    cur, _ = water_velocity(params, np.zeros(params.n) if depth is None else depth)
+    return np.einsum("nji,nj->ni", r_s, cur)
 
 
 def generalized_forces(
@@ -204,16 +222,22 @@ def generalized_forces(
     """Every generalized force except added-mass inertia, and the coupled acceleration.
 
     Returns ``(tau_other, nu_dot)`` with tau_other = thrust + damping + restoring - C_A(nu_r) nu_r
-    - C_RB(nu) nu - M_A a_c (a_c: the body-frame rate of change of a constant earth-frame current) and
+    - C_RB(nu) nu - M_A a_c (a_c: the body-frame rate of change of the current: the body's rotation, and the
+    depth gradient of a current that varies with depth times the depth rate) and
     ``nu_dot = (M_RB + M_A)^-1 tau_other``, the exact solution of the thesis's coupled equations. The
     ``terms`` effect (:mod:`autolycus_mj.force_terms`) adds its free-form forces to tau_other.
     """
-    if params.effects.has_current:
-        vc = current_body(params, r_s)
+    if params.effects.has_water:
+        cur, dcur = water_velocity(params, depth)
+        vc = np.einsum("nji,nj->ni", r_s, cur)
         nu_r = nu.copy()
         nu_r[..., 0:3] -= vc
         a_c = np.zeros_like(nu)
         a_c[..., 0:3] = _cross(nu[..., 3:6], vc)
+        if np.any(dcur != 0.0):  # the water's change along the path: dv/dz * dz/dt (earth), in body axes
+            down = r_s[..., 2, :]
+            zdot = down[..., 0] * nu[..., 0] + down[..., 1] * nu[..., 1] + down[..., 2] * nu[..., 2]
+            a_c[..., 0:3] -= np.einsum("nji,nj->ni", r_s, dcur * zdot[..., None])
         extra = -np.einsum("nij,nj->ni", params.m_a, a_c)
     else:
         nu_r = nu
@@ -243,6 +267,12 @@ def applied_wrench(params: HydroParams, tau_other: np.ndarray, nu: np.ndarray, r
     weight = np.concatenate([f_w, _cross(params.rigid.r_g, f_w)], axis=-1)
     inertial = np.einsum("nij,nj->ni", params.k_added, tau_other)
     return tau_other - weight + rigid_body_coriolis(params.rigid, nu) - inertial
+
+
+_HOOKS: dict[str, list[Any]] = {
+    hook: [e for e in REGISTRY.values() if getattr(e, hook) is not None]
+    for hook in ("water", "buoyancy", "restoring_moment", "linear_damping")
+}
 
 
 def kinetic_energy(params: HydroParams, nu: np.ndarray, nu_r: np.ndarray | None = None) -> np.ndarray:

@@ -27,7 +27,7 @@ import mujoco
 import numpy as np
 
 from . import frames, kernel
-from .effects import EffectArrays, Effects, ThrusterState, thruster_step
+from .effects import EffectArrays, Effects, ThrusterState, advance_state, reset_state, thruster_step
 from .hydrodynamics import HydroParams, applied_wrench, generalized_forces
 from .model import build_model, rigid_body, vehicle_bodies
 from .vehicle import THRUST_TOLERANCE, Coefficients, Vehicle, load_vehicle
@@ -187,6 +187,8 @@ class Simulator:
         self._effects = effects
         self._ballast = _per_vehicle(ballast, self.n, "ballast")
         eff = EffectArrays.build(effects, self.n)
+        if old is not None:  # the effects' random processes go on (reset() restarts them)
+            eff.state[:] = old.effects.state
         r_b = np.array(
             [self.rigid.r_g[0] if self.vehicle.cb_at_cg_x else 0.0, self.vehicle.cb_y, self.vehicle.cb_z]
         )
@@ -215,7 +217,7 @@ class Simulator:
             else:
                 mode = kernel.THRUST_MAP
             self._packed_dt = self.dt
-            self._runner.set_params(kernel.pack(self.params, self._packed_dt), mode)
+            self._runner.set_params(kernel.pack(self.params, self._packed_dt), mode, eff.state)
 
     def set_vehicle_parameters(
         self,
@@ -282,7 +284,7 @@ class Simulator:
             rows = kernel.pack(sub, self._packed_dt)[kernel.NSHARED :].reshape(k, kernel.NPER)
             per = packed[kernel.NSHARED :].reshape(self.n, kernel.NPER)
             per[idx] = rows
-            self._runner.set_params(packed, mode)
+            self._runner.set_params(packed, mode, p.effects.state)
 
     def reset_vehicles(self, idx: Sequence[int] | np.ndarray, eta: np.ndarray, nu: np.ndarray) -> None:
         """Set the state of some vehicles (SNAME, (k, 6) each) and zero their thrusters; others untouched."""
@@ -295,6 +297,7 @@ class Simulator:
         qpos, qvel = frames.sname_to_mujoco(eta, nu)
         self.data.qpos.reshape(self.n, 7)[idx] = qpos
         self.data.qvel.reshape(self.n, 6)[idx] = qvel
+        reset_state(self.params.effects, idx)
         ts = self.thruster_state
         ts.thrust[idx] = 0.0
         if ts.buffer.size:
@@ -336,6 +339,7 @@ class Simulator:
         self.data.qvel[:] = qvel.ravel()
         mujoco.mj_forward(self.model, self.data)
         self.thruster_state = ThrusterState.initial(self.params.effects, self.n, self.dt)
+        reset_state(self.params.effects)
         self.thrust = np.zeros_like(self.command)
         self.nu_dot = np.zeros((self.n, 6))
 
@@ -367,7 +371,8 @@ class Simulator:
         """At the current state and acting thrust: (tau_other, nu_dot, tau_applied) in SNAME body axes."""
         if self._runner is not None:
             packed = self._runner.params
-            qfrc, nu_dot, tau_other = kernel.fluid_qfrc(self.data.qpos, self.data.qvel, self.thrust, packed)
+            qfrc, nu_dot, tau_other = kernel.fluid_qfrc(self.data.qpos, self.data.qvel, self.thrust, packed,
+                                                        self.params.effects.state)
             return tau_other, nu_dot, qfrc
         eta, nu, r_s = frames.mujoco_to_sname(self.data.qpos.reshape(self.n, 7), self.data.qvel.reshape(self.n, 6))
         depth = eta[:, 2]
@@ -381,6 +386,7 @@ class Simulator:
         if runner is None:
             for _ in range(nsteps):
                 self.thrust = thruster_step(self.params.effects, self.thruster_state, self.command, self.dt)
+                advance_state(self.params.effects, self.dt)  # the effects' random processes (kernel: in C)
                 _, self.nu_dot, qfrc = self.forces()
                 self.data.qfrc_applied[:] = qfrc.ravel()
                 mujoco.mj_step(self.model, self.data)

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from autolycus_mj import Effects, SimulationDiverged, Simulator, kernel
+from autolycus_mj.effects import REGISTRY
 from autolycus_mj.vehicle import Coefficients, load_vehicle
 
 needs_kernel = pytest.mark.skipif(
@@ -30,18 +31,16 @@ def random_coefficients(rng: np.random.Generator) -> Coefficients:
 
 
 def random_effects(rng: np.random.Generator, *, current: bool = True, lag: bool = False) -> Effects:
-    values: dict[str, dict[str, float]] = {
-        "buoyancy_depth": {"dB_dz": rng.uniform(0.0, 0.5), "z0": rng.uniform(0.0, 2.0)},
-        "buoyancy_offset": {"dB": rng.uniform(-0.3, 0.3)},
-        "reverse_thrust_loss": {"eta": rng.uniform(0.5, 1.0)},
-        "thrust_gain": {k: rng.uniform(0.8, 1.2) for k in ("gain_port", "gain_stbd", "gain_fore", "gain_aft")},
-        "linear_damping": {k: -rng.uniform(0.0, 2.0) for k in ("Xu", "Yv", "Zw", "Kp", "Mq", "Nr")},
-        "cg_offset": {"dx": rng.uniform(-0.01, 0.01), "dy": rng.uniform(-0.005, 0.005), "dz": rng.uniform(0, 0.01)},
-    }
-    if current:
-        values["current"] = {"vx": rng.uniform(-0.2, 0.2), "vy": rng.uniform(-0.2, 0.2)}
+    """Every registered effect (autolycus_mj.effects.REGISTRY) drawn from its randomisation range, except the
+    thruster lag and dead time (which choose the kernel's thrust mode: see make_pair) and, with ``current``
+    False, every effect that moves the water (the kernel's no-current branch)."""
+    values: dict[str, dict[str, float]] = {}
+    for name, eff in REGISTRY.items():
+        if name in ("thruster_lag", "thruster_deadtime") or (eff.water is not None and not current):
+            continue
+        values[name] = eff.randomise(rng)
     if lag:
-        values["thruster_lag"] = {"tau": rng.uniform(0.05, 0.5)}
+        values["thruster_lag"] = REGISTRY["thruster_lag"].randomise(rng)
     return Effects(values)
 
 
@@ -98,7 +97,7 @@ def test_fluid_qfrc_function_matches_reference() -> None:
     random_state(ref, rng)
     packed = kernel.pack(ref.params, ref.dt)
     assert packed.shape == (kernel.NSHARED + 3 * kernel.NPER,)
-    qfrc, nudot, tau = kernel.fluid_qfrc(ref.data.qpos, ref.data.qvel, ref.thrust, packed)
+    qfrc, nudot, tau = kernel.fluid_qfrc(ref.data.qpos, ref.data.qvel, ref.thrust, packed, ref.params.effects.state)
     tau_ref, nudot_ref, qfrc_ref = ref.forces()
     assert_close(qfrc, qfrc_ref, 1e-10)
     assert_close(nudot, nudot_ref, 1e-10)

@@ -49,14 +49,14 @@ def cmd_fit(args: argparse.Namespace) -> int:
 def cmd_diagnose(args: argparse.Namespace) -> int:
     from ..atomic import check_output_dir
     from ._src.diagnose import diagnose
+    from ._src.library import CANDIDATES
 
     check_output_dir(args.out, inputs=_recording_inputs(args.recordings, args.holdout),
                      outputs=("diagnosis.json", "report.md", "overlay.rrd"))
 
     d = diagnose(
         args.recordings, holdout=args.holdout or None, out_dir=args.out, coefficients=args.coefficients,
-        candidates=args.candidates.split(",") if args.candidates else tuple(__import__(
-            "autolycus_mj.effects", fromlist=["EFFECT_PARAMETERS"]).EFFECT_PARAMETERS),
+        candidates=args.candidates.split(",") if args.candidates else CANDIDATES,
         max_effects=args.max_effects, segment=args.segment or None, dt=args.dt, report=not args.no_report,
         verbose=not args.quiet,
     )

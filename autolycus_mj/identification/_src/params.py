@@ -12,7 +12,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from ...effects import EFFECT_PARAMETERS, Effects
+from ...effects import EFFECT_PARAMETERS, REGISTRY, Effects
 from ...vehicle import COEFFICIENT_UNITS, NEGATIVE_COEFFICIENTS, Coefficients
 
 THESIS_COEFFICIENTS: tuple[str, ...] = (
@@ -21,29 +21,11 @@ THESIS_COEFFICIENTS: tuple[str, ...] = (
 )
 ADDED_MASS = frozenset({"Xud", "Yvd", "Yrd", "Zwd", "Zqd", "Kpd", "Mqd", "Nrd"})
 
-# effect parameter -> (lower, upper, scale, typical magnitude of a real effect, finite-difference step)
+# effect parameter -> (lower, upper, scale, typical magnitude of a real effect, finite-difference step): the
+# identification facts each effect module declares (autolycus_mj/effects/<name>.py, Param.fit/scale/typical/fd)
 EFFECT_SPEC: dict[str, tuple[float, float, float, float, float]] = {
-    "buoyancy_depth.dB_dz": (-2.0, 2.0, 0.1, 0.2, 1e-3),
-    "buoyancy_depth.z0": (0.0, 50.0, 1.0, 1.0, 1e-2),
-    "buoyancy_offset.dB": (-5.0, 5.0, 0.1, 0.2, 1e-3),
-    "thruster_lag.tau": (0.0, 5.0, 0.5, 0.8, 5e-3),
-    "thruster_deadtime.delay": (0.0, 2.0, 0.2, 0.4, 0.04),
-    "reverse_thrust_loss.eta": (0.0, 1.5, 0.2, 0.3, 1e-3),
-    "thrust_gain.gain_port": (0.2, 2.0, 0.2, 0.2, 1e-3),
-    "thrust_gain.gain_stbd": (0.2, 2.0, 0.2, 0.2, 1e-3),
-    "thrust_gain.gain_fore": (0.2, 2.0, 0.2, 0.2, 1e-3),
-    "thrust_gain.gain_aft": (0.2, 2.0, 0.2, 0.2, 1e-3),
-    "current.vx": (-0.5, 0.5, 0.05, 0.07, 1e-4),
-    "current.vy": (-0.5, 0.5, 0.05, 0.07, 1e-4),
-    "linear_damping.Xu": (-100.0, 0.0, 5.0, 5.0, 1e-2),
-    "linear_damping.Yv": (-200.0, 0.0, 10.0, 10.0, 1e-2),
-    "linear_damping.Zw": (-200.0, 0.0, 10.0, 10.0, 1e-2),
-    "linear_damping.Kp": (-5.0, 0.0, 0.1, 0.1, 1e-4),
-    "linear_damping.Mq": (-50.0, 0.0, 1.0, 1.0, 1e-3),
-    "linear_damping.Nr": (-50.0, 0.0, 1.0, 1.0, 1e-3),
-    "cg_offset.dx": (-0.03, 0.03, 0.002, 0.002, 1e-5),
-    "cg_offset.dy": (-0.03, 0.03, 0.002, 0.002, 1e-5),
-    "cg_offset.dz": (-0.03, 0.03, 0.002, 0.003, 1e-5),
+    f"{name}.{p.name}": (p.fit[0], p.fit[1], p.scale, p.typical, p.fd)
+    for name, eff in REGISTRY.items() for p in eff.params
 }
 # initial state of one recording: (half-range around the start, scale, fd), SI
 INIT_SPEC: dict[str, tuple[float, float, float]] = {
@@ -107,9 +89,10 @@ def effect_param(name: str, start: float | None = None, *, z_max: float | None =
             f"unknown effect parameter {name!r}; use EFFECT.PARAM with EFFECT_PARAMETERS, e.g. buoyancy_depth.dB_dz"
         )
     lo, hi, scale, typical, fd = EFFECT_SPEC[name]
-    if name == "buoyancy_depth.z0" and z_max is not None:
+    locator = REGISTRY[eff].param(key).locator  # a depth that only locates the effect: no neutral value
+    if locator and z_max is not None:
         hi = max(float(z_max), 0.5)
-    neutral = Effects().params(eff)[key] if key != "z0" else None
+    neutral = None if locator else Effects().params(eff)[key]
     s0 = (neutral if neutral is not None else 0.0) if start is None else float(start)
     return ParamDef(name, "effect", float(np.clip(s0, lo, hi)), lo, hi, scale, fd, typical, neutral)
 

@@ -19,7 +19,6 @@ import numpy as np
 
 from ... import frames
 from ...effects import EFFECT_PARAMETERS, Effects
-from ...hydrodynamics import applied_wrench, generalized_forces
 from ...recording import CHANNELS, Recording, atomic_write_text
 from ...simulator import Simulator
 from ...vehicle import Coefficients, Vehicle, load_vehicle
@@ -185,7 +184,11 @@ UNKNOWN_FORCES: dict[str, Callable[..., Callable[[np.ndarray, np.ndarray, np.nda
 class ExternalForceSimulator(Simulator):
     """The simulator with an extra body wrench ``extra(eta, nu, thrust) -> (n, 6)`` (SNAME, about the origin)
     added to the generalized forces each step, with the exact added-mass treatment. For concealing physics
-    outside the effect library in tests; it steps with the numpy force code."""
+    outside the effect library in tests; it steps with the numpy force code.
+
+    The forces are the simulator's own (:meth:`Simulator.forces`, the one force pipeline) plus the extra
+    wrench's share: every output is linear in tau_other, so the extra adds ``x`` to tau_other,
+    ``(M_RB + M_A)^-1 x`` to nu_dot and ``x - M_A (M_RB + M_A)^-1 x`` (in joint axes) to the applied force."""
 
     def __init__(self, *args: Any, extra: Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray],
                  **kwargs: Any) -> None:
@@ -194,14 +197,13 @@ class ExternalForceSimulator(Simulator):
         super().__init__(*args, **kwargs)
 
     def forces(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        qpos = self.data.qpos.reshape(self.n, 7)
-        qvel = self.data.qvel.reshape(self.n, 6)
-        eta, nu, r_s = frames.mujoco_to_sname(qpos, qvel)
-        tau_other, _ = generalized_forces(self.params, nu, r_s, eta[:, 2], self.thrust)
-        tau_other = tau_other + self.extra(eta, nu, self.thrust)
-        nu_dot = np.einsum("nij,nj->ni", self.params.m_total_inv, tau_other)
-        tau_apply = applied_wrench(self.params, tau_other, nu, r_s)
-        return tau_other, nu_dot, frames.body_wrench_to_qfrc(r_s, tau_apply)
+        tau_other, nu_dot, qfrc = super().forces()
+        eta, nu, r_s = frames.mujoco_to_sname(self.data.qpos.reshape(self.n, 7), self.data.qvel.reshape(self.n, 6))
+        x = self.extra(eta, nu, self.thrust)
+        p = self.params
+        applied = x - np.einsum("nij,nj->ni", p.k_added, x)
+        return (tau_other + x, nu_dot + np.einsum("nij,nj->ni", p.m_total_inv, x),
+                qfrc + frames.body_wrench_to_qfrc(r_s, applied))
 
 
 # ---------------------------------------------------------------------- parsing

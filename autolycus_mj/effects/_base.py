@@ -1,0 +1,145 @@
+"""What an effect module declares: :class:`Param` and :class:`Effect` (see ``docs/effects.md``).
+
+Everything about one effect lives in its own module ``autolycus_mj/effects/<name>.py`` as one
+``EFFECT = Effect(...)``: the parameters (name, unit, physical bounds, neutral value, meaning, randomisation
+range, and the identification facts: fit bounds, scale, typical size, finite-difference step), the numpy
+arrays it needs and its vectorised physics (as hooks the force pipeline calls), the compiled kernel's slots
+(and C code for the generic hooks), and the words the diagnosis uses. The registry (:mod:`autolycus_mj.effects`)
+derives the simulator's, the kernel's, the diagnosis's and the tasks' views from these declarations.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+__all__ = ["Effect", "Param", "Slot", "StateSlot", "pm", "column", "stack"]
+
+Arrays = Any  # autolycus_mj.effects.EffectArrays (built from the registry, so not importable here)
+ParamsList = list[dict[str, float]]  # one full (neutral-filled) parameter dict per vehicle
+
+
+@dataclass(frozen=True)
+class Param:
+    """One scalar parameter of an effect (SI units)."""
+
+    name: str
+    unit: str
+    neutral: float  # the value meaning "effect absent"
+    meaning: str
+    lower: float = -math.inf  # physical validity (Effects refuses values outside)
+    upper: float = math.inf
+    random: tuple[float, float] = (0.0, 0.0)  # randomisation range (domain randomisation, parity tests)
+    # identification: fit bounds, normalised-coordinate scale, typical size of a real effect, finite-difference step
+    fit: tuple[float, float] = (0.0, 0.0)
+    scale: float = 1.0
+    typical: float = 1.0
+    fd: float = 1e-3
+    locator: bool = False  # only locates the effect (no neutral value of its own in the significance test)
+    integer: bool = False  # a whole number (a seed)
+
+
+@dataclass(frozen=True)
+class Slot:
+    """A block of the compiled kernel's per-vehicle parameter vector: ``#define macro offset`` in C."""
+
+    macro: str
+    size: int
+    value: Callable[[Arrays, float | None], np.ndarray]  # (effect arrays, dt or None) -> (n, size)
+    meaning: str = ""
+
+
+@dataclass(frozen=True)
+class StateSlot:
+    """A block of the per-vehicle effect state (advanced every physics step in numpy and in C)."""
+
+    macro: str
+    size: int
+    meaning: str = ""
+
+
+def _no_reason(channels: Sequence[str], thrust: np.ndarray) -> str | None:
+    return None
+
+
+@dataclass(frozen=True)
+class Effect:
+    """Everything one effect is. Hooks left ``None`` are not part of that effect's physics."""
+
+    name: str
+    summary: str  # the physics in one line (the table in docs/effects.md)
+    params: tuple[Param, ...]
+    # EffectArrays field -> builder from the vehicles' full parameter dicts, (n,) or (n, k)
+    fields: Mapping[str, Callable[[ParamsList], np.ndarray]]
+    # ----- identification
+    starts: Callable[[Sequence[float] | None, np.ndarray], list[dict[str, float]]]
+    explain: Callable[[Mapping[str, float], Mapping[str, float | None], Sequence[str]], str]
+    not_testable: Callable[[Sequence[str], np.ndarray], str | None] = _no_reason
+    separating: Mapping[str, str] = field(default_factory=dict)  # other effect -> maneuver that separates them
+    candidate: bool = True  # tried by default by the diagnosis
+    # ----- physics hooks (numpy, vectorised over n vehicles)
+    validate: Callable[[Mapping[str, float]], None] | None = None  # checks beyond the parameter bounds
+    active: Callable[[Arrays], bool] | None = None  # whether any vehicle has the effect on (for fast paths)
+    water: Callable[[Arrays, np.ndarray], tuple[np.ndarray, np.ndarray]] | None = None  # (v_earth, dv/dz), (n, 3)
+    buoyancy: Callable[[Arrays, np.ndarray], np.ndarray] | None = None  # change of B (N), (n,)
+    restoring_moment: Callable[[Arrays, np.ndarray], np.ndarray] | None = None  # (arrays, weight force) -> (n, 3)
+    linear_damping: Callable[[Arrays], np.ndarray] | None = None  # added to Xu..Nr, (n, 6)
+    # thrust chain: (stage "delay" | "map" | "dynamics", hook(arrays, thruster state, thrust (n, 4), dt) -> thrust)
+    thrust: tuple[str, Callable[[Arrays, Any, np.ndarray, float], np.ndarray]] | None = None
+    # effect state: slots, init(arrays, state block (n, k)) in place, advance(arrays, state block, dt) in place
+    state: tuple[StateSlot, ...] = ()
+    init_state: Callable[[Arrays, np.ndarray], None] | None = None
+    advance_state: Callable[[Arrays, np.ndarray, float], None] | None = None
+    # ----- compiled kernel
+    slots: tuple[Slot, ...] = ()
+    # C statements of the generic hooks (names in scope: P per-vehicle params, E state, depth, cur[3], dcur[3])
+    c_water: str = ""
+    c_advance: str = ""  # (P, E): advance the state one physics step
+    c_support: str = ""  # C helper functions the statements use (static)
+
+    @property
+    def parameters(self) -> tuple[str, ...]:
+        return tuple(p.name for p in self.params)
+
+    @property
+    def neutral(self) -> dict[str, float]:
+        return {p.name: p.neutral for p in self.params}
+
+    def param(self, key: str) -> Param:
+        for p in self.params:
+            if p.name == key:
+                return p
+        raise KeyError(f"effect {self.name!r} has no parameter {key!r}; parameters: {list(self.parameters)}")
+
+    def randomise(self, rng: np.random.Generator) -> dict[str, float]:
+        """Parameters drawn uniformly from every parameter's randomisation range (fixed where it is a point)."""
+        out = {}
+        for p in self.params:
+            v = float(rng.uniform(*p.random)) if p.random[1] > p.random[0] else float(p.random[0])
+            out[p.name] = float(round(v)) if p.integer else v
+        return out
+
+
+def column(effect: str, key: str) -> Callable[[ParamsList], np.ndarray]:
+    """Builder of an (n,) field: one parameter of every vehicle."""
+    return lambda ps: np.array([p[key] for p in ps], dtype=float)
+
+
+def stack(keys: Sequence[str], pad: int = 0) -> Callable[[ParamsList], np.ndarray]:
+    """Builder of an (n, len(keys) + pad) field (``pad`` zero columns after)."""
+    def build(ps: ParamsList) -> np.ndarray:
+        a = np.array([[p[k] for k in keys] + [0.0] * pad for p in ps], dtype=float)
+        return a.reshape(len(ps), len(keys) + pad)
+    return build
+
+
+def pm(v: float, ci: float | None, fmt: str, scale: float = 1.0) -> str:
+    """``v ± ci`` formatted (the CI left off where there is none)."""
+    s = format(v * scale, fmt)
+    if ci is not None and math.isfinite(ci):
+        s += " ± " + format(ci * scale, fmt)
+    return s
