@@ -134,7 +134,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     from .envs.metrics import evaluate_policy, format_table, summarize
     from .training.policies import load_policy  # registers "ppo" with the envs' policy registry
 
-    policy_inputs = [n for n in args.policies if Path(n).exists()]
+    policy_inputs = [n for n in args.policies if Path(n).exists()] + ([args.plant] if args.plant else [])
     if args.json:  # output paths are checked before any episode runs
         check_output_file(args.json, inputs=policy_inputs)
     if args.plots:
@@ -148,7 +148,13 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         if n not in POLICIES and n not in paths:
             get_policy(n, env_id)  # raises with the list of known names
     env_kwargs = _parse_env_kwargs(args.env_kwarg or [])
-    env_kwargs["randomize"] = bool(args.randomize)
+    env_kwargs["randomize"] = bool(args.randomize if args.randomize is not None else args.plant is None)
+    if args.plant is not None:  # the vehicle of a truth file / diagnosis.json (envs/plant.py)
+        from .envs.plant import plant_env_kwargs
+
+        plant_kw, plant = plant_env_kwargs(args.plant)
+        env_kwargs = {**env_kwargs, **plant_kw, **({"randomize": True} if args.randomize else {})}  # refused there
+        print(f"plant: {plant.describe()}")
     if args.obs_noise is not None:
         env_kwargs["obs_noise"] = args.obs_noise
     if args.coefficients is not None:
@@ -165,7 +171,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         summaries[n] = summarize(eps)
     unit = next(iter(summaries.values()))["error_unit"]
     print(f"{env_id}: {args.episodes} episodes per policy, seeds {args.seed}..{args.seed + args.episodes - 1}, "
-          f"randomize={bool(args.randomize)}")
+          f"randomize={env_kwargs['randomize']}")
     print(format_table(summaries, unit))
     if args.json:
         doc = {
@@ -215,9 +221,12 @@ def register_evaluate(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--episodes", type=int, default=100, help="episodes per policy (default 100)")
     p.add_argument("--seed", type=int, default=DEFAULT_EVAL_SEED,
                    help=f"seed of the first episode (default {DEFAULT_EVAL_SEED})")
-    p.add_argument("--randomize", action=argparse.BooleanOptionalAction, default=True,
+    p.add_argument("--randomize", action=argparse.BooleanOptionalAction, default=None,
                    help="randomised vehicles (coefficients, ballast, thruster gains, sensor noise), the default as "
-                   "in `compare`; --no-randomize for the nominal vehicle")
+                   "in `compare`; --no-randomize for the nominal vehicle (off with --plant)")
+    p.add_argument("--plant", type=Path, metavar="FILE",
+                   help="evaluate on the vehicle of a truth file or diagnosis.json (its effects; sensor noise scale "
+                   "1 unless --obs-noise; envs/plant.py), e.g. one a controller was not trained on")
     p.add_argument("--obs-noise", type=float, help="sensor-noise scale (x the documented std)")
     p.add_argument("--coefficients", help="coefficient set: final (default) or strip")
     p.add_argument("--env-kwarg", action="append", metavar="KEY=VALUE",

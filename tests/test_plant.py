@@ -205,6 +205,27 @@ def test_compare_on_a_plant_end_to_end(tmp_path: Path, truth_file: Path,
                  "--randomize"]) == 1  # refused: it would replace the plant's coefficients
 
 
+def test_evaluate_on_a_plant_end_to_end(tmp_path: Path, heavy_truth: Path,
+                                        capsys: pytest.CaptureFixture[str]) -> None:
+    from autolycus_mj.cli import main
+
+    out = tmp_path / "ev.json"
+    assert main(["evaluate", "--env", DEPTH, "--policies", "zero", "--episodes", "2", "--no-randomize", "--obs-noise",
+                 "1", "--json", str(out)]) == 0
+    nominal = json.loads(out.read_text())
+    assert main(["evaluate", "--env", DEPTH, "--policies", "zero", "--episodes", "2", "--plant", str(heavy_truth),
+                 "--json", str(out)]) == 0
+    assert "buoyancy_offset" in capsys.readouterr().out
+    doc = json.loads(out.read_text())
+    kw = doc["env_kwargs"]
+    assert kw["plant"] == str(heavy_truth.resolve()) and kw["plant_sha256"] == load_plant(heavy_truth).sha256
+    assert kw["randomize"] is False and kw["obs_noise"] == 1.0
+    # the same episodes (seeds, starts, targets, noise) with zero thrust: the heavy plant sinks, the nominal does not
+    a = np.array([e["rms_error"] for e in nominal["policies"]["zero"]["episodes"]])
+    b = np.array([e["rms_error"] for e in doc["policies"]["zero"]["episodes"]])
+    assert np.all(np.abs(a - b) > 0.01), (a, b)
+
+
 def test_train_on_a_diagnosed_vehicle_records_the_file(tmp_path: Path) -> None:
     from autolycus_mj.cli import main
 
