@@ -148,12 +148,14 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         if n not in POLICIES and n not in paths:
             get_policy(n, env_id)  # raises with the list of known names
     env_kwargs = _parse_env_kwargs(args.env_kwarg or [])
-    env_kwargs["randomize"] = bool(args.randomize if args.randomize is not None else args.plant is None)
+    env_kwargs["randomize"] = bool(args.randomize and args.plant is None)
     if args.plant is not None:  # the vehicle of a truth file / diagnosis.json (envs/plant.py)
         from .envs.plant import plant_env_kwargs
 
         plant_kw, plant = plant_env_kwargs(args.plant)
-        env_kwargs = {**env_kwargs, **plant_kw, **({"randomize": True} if args.randomize else {})}  # refused there
+        if getattr(args, "randomize_given", False) and args.randomize:
+            plant_kw["randomize"] = True  # refused by the task: it would replace the plant's coefficients
+        env_kwargs = {**env_kwargs, **plant_kw}
         print(f"plant: {plant.describe()}")
     if args.obs_noise is not None:
         env_kwargs["obs_noise"] = args.obs_noise
@@ -204,6 +206,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 def register_evaluate(subparsers: argparse._SubParsersAction) -> None:
     """Add ``evaluate`` (the training layer loads only when it runs)."""
     from .envs.metrics import DEFAULT_EVAL_SEED
+    from .envs.plant import ExplicitBooleanAction
 
     p = subparsers.add_parser(
         "evaluate",
@@ -221,7 +224,7 @@ def register_evaluate(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--episodes", type=int, default=100, help="episodes per policy (default 100)")
     p.add_argument("--seed", type=int, default=DEFAULT_EVAL_SEED,
                    help=f"seed of the first episode (default {DEFAULT_EVAL_SEED})")
-    p.add_argument("--randomize", action=argparse.BooleanOptionalAction, default=None,
+    p.add_argument("--randomize", action=ExplicitBooleanAction, default=True,
                    help="randomised vehicles (coefficients, ballast, thruster gains, sensor noise), the default as "
                    "in `compare`; --no-randomize for the nominal vehicle (off with --plant)")
     p.add_argument("--plant", type=Path, metavar="FILE",

@@ -27,6 +27,7 @@ changed, and ``plant_randomize=True`` to draw the named effects' parameters per 
 
 from __future__ import annotations
 
+import argparse
 import json
 import math
 import os
@@ -43,6 +44,7 @@ from autolycus_mj.vehicle import COEFFICIENT_UNITS, Coefficients, Vehicle, load_
 
 __all__ = [
     "MISSING_CI",
+    "ExplicitBooleanAction",
     "PLANT_KINDS",
     "Plant",
     "PlantFileError",
@@ -484,3 +486,13 @@ def plant_env_kwargs(path: str | os.PathLike[str], *, randomize_effects: bool = 
     if obs_noise is not None:
         kw["obs_noise"] = float(obs_noise)
     return kw, p
+
+
+class ExplicitBooleanAction(argparse.BooleanOptionalAction):
+    """``--flag/--no-flag`` that also sets ``<dest>_given`` when typed, so a command can refuse ``--randomize``
+    with ``--plant`` while keeping ``randomize=True`` as the parsed default."""
+
+    def __call__(self, parser: argparse.ArgumentParser, namespace: argparse.Namespace, values: Any,
+                 option_string: str | None = None) -> None:
+        super().__call__(parser, namespace, values, option_string)
+        setattr(namespace, f"{self.dest}_given", True)

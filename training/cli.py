@@ -12,6 +12,8 @@ __all__ = ["register"]
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
+    from autolycus_mj.envs.plant import ExplicitBooleanAction
+
     p = subparsers.add_parser(
         "train",
         help="train a PPO controller on an Autolycus task",
@@ -55,7 +57,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    "the same option)")
     c.add_argument("--episodes", type=int, default=100, help="held-out episodes per policy (default 100)")
     c.add_argument("--seed-base", type=int, help="first episode seed (default: the test range, see config.py)")
-    c.add_argument("--randomize", action=argparse.BooleanOptionalAction, default=None,
+    c.add_argument("--randomize", action=ExplicitBooleanAction, default=True,
                    help="randomised vehicles (coefficients, ballast, thruster gains, sensor noise), the default as "
                    "in `evaluate`; --no-randomize for the nominal vehicle (off with --plant)")
     c.add_argument("--plant", type=Path, metavar="FILE",
@@ -164,12 +166,14 @@ def _compare(args: argparse.Namespace) -> int:
         raise ValueError(f"--episodes must be >= 1, got {args.episodes}")
     _check_report_paths([p for p in (args.json, args.plot) if p is not None],
                         [*args.policies, *([str(args.plant)] if args.plant is not None else [])])
-    env_kwargs = {"randomize": bool(args.randomize if args.randomize is not None else args.plant is None)}
+    env_kwargs = {"randomize": bool(args.randomize and args.plant is None)}
     if args.plant is not None:
         from autolycus_mj.envs.plant import plant_env_kwargs
 
         plant_kw, plant = plant_env_kwargs(args.plant)
-        env_kwargs = {**plant_kw, **({"randomize": True} if args.randomize else {})}  # --randomize: refused there
+        if getattr(args, "randomize_given", False) and args.randomize:
+            plant_kw["randomize"] = True  # refused by the task: it would replace the plant's coefficients
+        env_kwargs = plant_kw
         print(f"plant: {plant.describe()}")
     seed_base = TEST_SEED_BASE if args.seed_base is None else args.seed_base
     results = compare(args.env, args.policies, args.episodes, seed_base=seed_base, env_kwargs=env_kwargs)
