@@ -39,7 +39,7 @@ from typing import Any
 import numpy as np
 
 from autolycus_mj.atomic import sha256_file
-from autolycus_mj.effects import EFFECT_PARAMETERS, TERMS, Effects
+from autolycus_mj.effects import EFFECT_PARAMETERS, REGISTRY, TERMS, Effects
 from autolycus_mj.vehicle import COEFFICIENT_UNITS, Coefficients, Vehicle, load_vehicle
 
 __all__ = [
@@ -60,14 +60,13 @@ __all__ = [
 PLANT_KINDS: tuple[str, ...] = ("diagnosis", "truth", "synth-truth")
 MISSING_CI: tuple[str, ...] = ("raise", "point")  # a named parameter without a CI: refuse, or hold it at its value
 
-# physical range of each randomised parameter (a CI reaching past it is clipped to it, with a note)
-_PHYSICAL: dict[tuple[str, str], tuple[float, float]] = {
-    ("thruster_lag", "tau"): (0.0, math.inf),
-    ("thruster_deadtime", "delay"): (0.0, math.inf),
-    ("reverse_thrust_loss", "eta"): (0.0, 1.5),
-    **{("thrust_gain", k): (0.0, math.inf) for k in EFFECT_PARAMETERS["thrust_gain"]},
-    **{("linear_damping", k): (-math.inf, 0.0) for k in EFFECT_PARAMETERS["linear_damping"]},
-}
+
+
+def _physical(name: str, key: str) -> tuple[float, float]:
+    """The physical range of one effect parameter (the registry's; a CI reaching past it is clipped to it)."""
+    p = REGISTRY[name].param(key)
+    return float(p.lower), float(p.upper)
+
 # truth mass properties must match the simulated vehicle's within these (kg, m, kg m^2 relative)
 _MASS_TOL, _CG_TOL, _INERTIA_RTOL = 1e-6, 1e-6, 1e-6
 _DIAGNOSIS_KEYS = {"schema", "headline", "effects", "rejected", "undecided", "unexplained", "proposed", "mismatch",
@@ -168,6 +167,9 @@ def sample_effects(rng: np.random.Generator, base: Effects, ranges: Mapping[str,
     eff = base
     for name, params in ranges.items():
         drawn = {k: float(min(hi, lo + rng.uniform() * (hi - lo))) for k, (lo, hi) in params.items()}
+        for k in drawn:
+            if REGISTRY[name].param(k).integer:  # a seed: a whole number
+                drawn[k] = float(round(drawn[k]))
         eff = eff.with_effect(name, **drawn)
     return eff
 
@@ -284,7 +286,7 @@ def _diagnosis(path: Path, d: Mapping[str, Any], missing_ci: str) -> dict[str, A
             if h < 0:
                 raise PlantFileError(f"{path}: key '{where}.ci.{k}' = {h!r}: a confidence half-width must be >= 0")
             lo, hi = val - h, val + h
-            plo, phi = _PHYSICAL.get((name, k), (-math.inf, math.inf))
+            plo, phi = _physical(name, k)
             if lo < plo or hi > phi:
                 notes.append(f"{name}.{k}: CI [{lo:.4g}, {hi:.4g}] clipped to its physical range "
                              f"[{max(lo, plo):.4g}, {min(hi, phi):.4g}]")

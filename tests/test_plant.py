@@ -119,6 +119,16 @@ def test_refuses_missing_or_null_ci(tmp_path: Path) -> None:
         load_plant(f)
 
 
+def test_ci_past_the_physical_range_is_clipped_and_said(tmp_path: Path) -> None:
+    def lag(d: dict) -> None:
+        d["model"]["effects"] = {"thruster_lag": {"tau": 0.1}}
+        d["effects"] = [{"name": "thruster_lag", "parameters": {"tau": 0.1}, "ci": {"tau": 0.3}}]
+
+    p = load_plant(_edit(DIAG, tmp_path / "lag.json", lag))
+    assert p.effect_ranges == {"thruster_lag": {"tau": pytest.approx((0.0, 0.4))}}
+    assert any("clipped" in n and "thruster_lag.tau" in n for n in p.notes)
+
+
 def test_refuses_a_truth_the_tasks_cannot_simulate(tmp_path: Path) -> None:
     c = campaign(tmp_path, maneuvers=["descent"], holdout=False, coefficient_error=0.1, seed=4)
     with pytest.raises(PlantFileError, match=r"mass\.inertia_true"):  # the perturbed inertias
