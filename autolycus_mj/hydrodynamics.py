@@ -198,16 +198,26 @@ def restoring(
     return tau
 
 
+def _water(params: HydroParams, depth: np.ndarray) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """Sum of the active effects' water hooks: (earth-frame velocity, depth gradient), None where nothing adds."""
+    cur: np.ndarray | None = None
+    dcur: np.ndarray | None = None
+    for e in _HOOKS["water"]:
+        if e.active is not None and not e.active(params.effects):  # off for every vehicle: skip its cost
+            continue
+        v, dv = e.water(params.effects, depth)
+        cur = v if cur is None else cur + v
+        if dv is not None:
+            dcur = dv if dcur is None else dcur + dv
+    return cur, dcur
+
+
 def water_velocity(params: HydroParams, depth: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Earth-frame water velocity (N, 3) and its depth gradient d/dz (N, 3): the sum of the effects' water
     hooks (current, ocean_current) at ``depth``."""
-    n = params.n
-    cur, dcur = np.zeros((n, 3)), np.zeros((n, 3))
-    for e in _HOOKS["water"]:
-        v, dv = e.water(params.effects, depth)
-        cur = cur + v
-        dcur = dcur + dv
-    return cur, dcur
+    cur, dcur = _water(params, depth)
+    zero = np.zeros((params.n, 3))
+    return (zero if cur is None else cur), (zero.copy() if dcur is None else dcur)
 
 
 def current_body(params: HydroParams, r_s: np.ndarray, depth: np.ndarray | None = None) -> np.ndarray:
@@ -227,14 +237,15 @@ def generalized_forces(
     ``nu_dot = (M_RB + M_A)^-1 tau_other``, the exact solution of the thesis's coupled equations. The
     ``terms`` effect (:mod:`autolycus_mj.force_terms`) adds its free-form forces to tau_other.
     """
-    if params.effects.has_water:
-        cur, dcur = water_velocity(params, depth)
+    cur, dcur = _water(params, depth)
+    if cur is not None:
         vc = np.einsum("nji,nj->ni", r_s, cur)
         nu_r = nu.copy()
         nu_r[..., 0:3] -= vc
         a_c = np.zeros_like(nu)
         a_c[..., 0:3] = _cross(nu[..., 3:6], vc)
-        if np.any(dcur != 0.0):  # the water's change along the path: dv/dz * dz/dt (earth), in body axes
+        if dcur is not None and (dcur != 0.0).any():
+            # the water's change along the path: dv/dz * dz/dt (earth frame), in body axes
             down = r_s[..., 2, :]
             zdot = down[..., 0] * nu[..., 0] + down[..., 1] * nu[..., 1] + down[..., 2] * nu[..., 2]
             a_c[..., 0:3] -= np.einsum("nji,nj->ni", r_s, dcur * zdot[..., None])

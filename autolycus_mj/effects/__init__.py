@@ -185,6 +185,9 @@ for _e in REGISTRY.values():
 del _e
 
 
+_WATER_EFFECTS = [e for e in REGISTRY.values() if e.water is not None]
+
+
 class _EffectArraysBase:
     """Effects of N vehicles as arrays (leading axis N) for the vectorised force code: one field per array an
     effect declares (``Effect.fields``), ``terms`` (N, n_features, 6) force-term coefficients and ``state``
@@ -225,7 +228,7 @@ class _EffectArraysBase:
     @property
     def has_water(self) -> bool:
         """Whether any vehicle has water moving (any effect with a water-velocity hook active)."""
-        return any(e.water is not None and e.active is not None and e.active(self) for e in REGISTRY.values())
+        return any(e.active is not None and e.active(self) for e in _WATER_EFFECTS)
 
     @property
     def has_terms(self) -> bool:

@@ -84,7 +84,8 @@ class Effect:
     # ----- physics hooks (numpy, vectorised over n vehicles)
     validate: Callable[[Mapping[str, float]], None] | None = None  # checks beyond the parameter bounds
     active: Callable[[Arrays], bool] | None = None  # whether any vehicle has the effect on (for fast paths)
-    water: Callable[[Arrays, np.ndarray], tuple[np.ndarray, np.ndarray]] | None = None  # (v_earth, dv/dz), (n, 3)
+    # (v_earth, dv/dz or None where 0), (n, 3) each
+    water: Callable[[Arrays, np.ndarray], tuple[np.ndarray, np.ndarray | None]] | None = None
     buoyancy: Callable[[Arrays, np.ndarray], np.ndarray] | None = None  # change of B (N), (n,)
     restoring_moment: Callable[[Arrays, np.ndarray], np.ndarray] | None = None  # (arrays, weight force) -> (n, 3)
     linear_damping: Callable[[Arrays], np.ndarray] | None = None  # added to Xu..Nr, (n, 6)

@@ -42,7 +42,7 @@ EFFECT = Effect(
               fit=(0.0, 50.0), scale=1.0, typical=1.0, fd=1e-2, locator=True),
     ),
     fields={"dB_dz": column("buoyancy_depth", "dB_dz"), "z0": column("buoyancy_depth", "z0")},
-    active=lambda e: bool(np.any(e.dB_dz != 0.0)),
+    active=lambda e: bool((e.dB_dz != 0.0).any()),
     buoyancy=lambda e, depth: -(e.dB_dz * np.maximum(depth - e.z0, 0.0)),
     slots=(Slot("P_DBDZ", 1, lambda e, dt: e.dB_dz, "buoyancy_depth.dB_dz"),
            Slot("P_Z0", 1, lambda e, dt: e.z0, "buoyancy_depth.z0")),

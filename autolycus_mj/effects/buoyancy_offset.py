@@ -4,8 +4,6 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 
-import numpy as np
-
 from ._base import Effect, Param, Slot, column, pm
 
 
@@ -23,7 +21,7 @@ EFFECT = Effect(
     params=(Param("dB", "N", 0.0, "buoyancy beyond the ballast figure (+ = lighter)", random=(-0.3, 0.3),
                   fit=(-5.0, 5.0), scale=0.1, typical=0.2, fd=1e-3),),
     fields={"dB": column("buoyancy_offset", "dB")},
-    active=lambda e: bool(np.any(e.dB != 0.0)),
+    active=lambda e: bool((e.dB != 0.0).any()),
     buoyancy=lambda e, depth: e.dB,
     slots=(Slot("P_DB", 1, lambda e, dt: e.dB, "buoyancy_offset.dB"),),
     starts=lambda dq, thrust: [{"buoyancy_offset.dB": 0.0}],

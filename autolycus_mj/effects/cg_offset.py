@@ -38,7 +38,7 @@ EFFECT = Effect(
     params=tuple(Param(k, "m", 0.0, f"CG displacement along body {k[1]} (SNAME)", random=_RANDOM[k],
                        fit=(-0.03, 0.03), scale=0.002, typical=_TYPICAL[k], fd=1e-5) for k in KEYS),
     fields={"cg_offset": stack(KEYS)},
-    active=lambda e: bool(np.any(e.cg_offset != 0.0)),
+    active=lambda e: bool((e.cg_offset != 0.0).any()),
     restoring_moment=_moment,
     slots=(Slot("P_CG", 3, lambda e, dt: e.cg_offset, "cg_offset: dx dy dz"),),
     starts=lambda dq, thrust: [{f"cg_offset.{k}": 0.0 for k in KEYS}],

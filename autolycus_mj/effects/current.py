@@ -10,9 +10,8 @@ import numpy as np
 from ._base import Effect, Param, Slot, pm, stack
 
 
-def _water(e: object, depth: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    cur = e.current  # type: ignore[attr-defined]
-    return cur, np.zeros_like(cur)
+def _water(e: object, depth: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+    return e.current, None  # type: ignore[attr-defined]  # uniform: no depth gradient
 
 
 def _starts(dq: Sequence[float] | None, thrust: np.ndarray) -> list[dict[str, float]]:
@@ -39,7 +38,7 @@ EFFECT = Effect(
     summary="uniform irrotational water current (earth frame)",
     params=(_param("vx", "north"), _param("vy", "east")),
     fields={"current": stack(("vx", "vy"), pad=1)},  # (n, 3): vz = 0
-    active=lambda e: bool(np.any(e.current != 0.0)),
+    active=lambda e: bool((e.current != 0.0).any()),
     water=_water,
     slots=(Slot("P_CUR", 3, lambda e, dt: e.current, "current: earth-frame water velocity (SNAME)"),),
     c_water="for (int i = 0; i < 3; i++) cur[i] += P[P_CUR + i];",

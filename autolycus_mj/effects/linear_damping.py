@@ -4,8 +4,6 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 
-import numpy as np
-
 from ._base import Effect, Param, pm, stack
 
 KEYS = ("Xu", "Yv", "Zw", "Kp", "Mq", "Nr")
@@ -39,7 +37,7 @@ EFFECT = Effect(
     params=tuple(_param(k) for k in KEYS),
     fields={"linear": stack(KEYS)},
     validate=_validate,
-    active=lambda e: bool(np.any(e.linear != 0.0)),
+    active=lambda e: bool((e.linear != 0.0).any()),
     linear_damping=lambda e: e.linear,  # the kernel gets it inside P_LIN (vehicle file + effect)
     starts=lambda dq, thrust: [{f"linear_damping.{k}": 0.0 for k in KEYS}],
     explain=_explain,

@@ -109,7 +109,7 @@ def _init(e: object, block: np.ndarray) -> None:
 
 def _advance(e: object, block: np.ndarray, dt: float) -> None:
     on = e.oc_sigma > 0  # type: ignore[attr-defined]
-    if not np.any(on):
+    if not on.any():
         return
     a, b = gm_factors(e.oc_tau, e.oc_sigma, dt)  # type: ignore[attr-defined]
     k = block[:, 2] + 1.0
@@ -178,7 +178,7 @@ def _params() -> tuple[Param, ...]:
 
 
 def _active(e: object) -> bool:
-    return bool(np.any(e.oc_vx != 0.0) or np.any(e.oc_vy != 0.0) or np.any(e.oc_sigma > 0))  # type: ignore[attr-defined]
+    return bool((e.oc_vx != 0.0).any() or (e.oc_vy != 0.0).any() or (e.oc_sigma > 0).any())  # type: ignore[attr-defined]
 
 
 STATE = (StateSlot("E_OC", 3, "ocean_current: gx, gy (m/s, Gauss-Markov), step number"),)

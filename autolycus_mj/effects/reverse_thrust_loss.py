@@ -34,7 +34,7 @@ EFFECT = Effect(
                   random=(0.5, 1.0), fit=(0.0, 1.5), scale=0.2, typical=0.3, fd=1e-3),),
     fields={"eta": column("reverse_thrust_loss", "eta")},
     validate=_validate,
-    active=lambda e: bool(np.any(e.eta != 1.0)),
+    active=lambda e: bool((e.eta != 1.0).any()),
     thrust=("map", _reverse),
     slots=(Slot("P_ETA", 1, lambda e, dt: e.eta, "reverse_thrust_loss.eta"),),
     starts=_starts,

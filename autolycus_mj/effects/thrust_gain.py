@@ -39,7 +39,7 @@ EFFECT = Effect(
     summary="thrust = gain x command, per thruster",
     params=tuple(_param(k) for k in KEYS),
     fields={"gain": stack(KEYS)},
-    active=lambda e: bool(np.any(e.gain != 1.0)),
+    active=lambda e: bool((e.gain != 1.0).any()),
     thrust=("map", _gain),
     slots=(Slot("P_GAIN", 4, lambda e, dt: e.gain, "thrust_gain: port stbd fore aft"),),
     starts=_starts,

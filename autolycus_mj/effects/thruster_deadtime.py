@@ -36,7 +36,7 @@ EFFECT = Effect(
                   fit=(0.0, 2.0), scale=0.2, typical=0.4, fd=0.04),),
     fields={"delay": column("thruster_deadtime", "delay")},
     validate=_validate,
-    active=lambda e: bool(np.any(e.delay > 0)),
+    active=lambda e: bool((e.delay > 0).any()),
     thrust=("delay", _delay),  # the compiled kernel gets the delayed thrust from the numpy chain (THRUST_GIVEN)
     starts=lambda dq, thrust: [{"thruster_deadtime.delay": 0.15}, {"thruster_deadtime.delay": 0.5}],
     not_testable=_no_thrust,

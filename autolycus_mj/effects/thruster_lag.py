@@ -40,7 +40,7 @@ EFFECT = Effect(
                   fit=(0.0, 5.0), scale=0.5, typical=0.8, fd=5e-3),),
     fields={"tau": column("thruster_lag", "tau")},
     validate=_validate,
-    active=lambda e: bool(np.any(e.tau > 0)),
+    active=lambda e: bool((e.tau > 0).any()),
     thrust=("dynamics", _lag),
     slots=(Slot("P_ALPHA", 1, lambda e, dt: lag_factor(e.tau, dt), "thruster_lag: 1 - exp(-dt / tau), 1 at tau = 0"),),
     starts=lambda dq, thrust: [{"thruster_lag.tau": 0.3}, {"thruster_lag.tau": 1.0}],
