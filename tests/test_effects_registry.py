@@ -212,3 +212,18 @@ def test_tasks_take_and_randomise_the_ocean_current() -> None:
     env.reset(seed=4)
     assert env.task.effects[0].params("ocean_current") != e1
     env.close()
+
+
+@pytest.mark.slow
+def test_fit_recovers_the_profile() -> None:
+    """The fit machinery takes the ocean current's knot velocities as parameters and recovers a shear profile
+    from a synthetic campaign (about 30 s)."""
+    from autolycus_mj.identification import fit, synthesize_campaign
+
+    truth = {"z1": 0.0, "vx1": 0.10, "vy1": 0.0, "z2": 10.0, "vx2": -0.10, "vy2": 0.05}
+    camp = synthesize_campaign({"ocean_current": truth}, maneuvers=("surge", "turn", "dive_steps", "zigzag"),
+                               seed=2, holdout=False)
+    names = [f"ocean_current.{k}" for k in ("vx1", "vy1", "vx2", "vy2")]
+    got = fit(camp.recordings, params=names, max_iter=15).as_dict()["parameters"]
+    for k in names:
+        assert abs(got[k]["value"] - truth[k.split(".")[1]]) < 0.02, (k, got[k]["value"])

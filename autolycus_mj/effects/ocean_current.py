@@ -25,7 +25,7 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 
-from ._base import Effect, Param, ParamsList, Slot, StateSlot, pm
+from ._base import Effect, Param, ParamsList, Slot, StateSlot
 
 K = 3  # knots of the profile table
 _G = np.uint64(0x9E3779B97F4A7C15)
@@ -143,14 +143,19 @@ def _not_testable(channels: Sequence[str], thrust: np.ndarray) -> str | None:
 
 
 def _explain(p: Mapping[str, float], c: Mapping[str, float | None], significant: Sequence[str]) -> str:
-    knots = sorted(range(1, K + 1), key=lambda j: p[f"z{j}"])
+    def v_ci(v: float, ci: float | None) -> str:
+        return f"{v:+.3f}" + (f" ± {ci:.3f}" if ci is not None and math.isfinite(ci) else "")
+
+    # the knots that were fitted or carry a current (a neutral, unfitted knot says nothing)
+    knots = [j for j in sorted(range(1, K + 1), key=lambda j: p[f"z{j}"])
+             if p[f"vx{j}"] or p[f"vy{j}"] or c.get(f"vx{j}") is not None or c.get(f"vy{j}") is not None]
     parts = []
     for j in knots:
         vx, vy = p[f"vx{j}"], p[f"vy{j}"]
         toward = math.degrees(math.atan2(vy, vx)) % 360
         parts.append(f"{math.hypot(vx, vy):.3f} m/s towards {toward:.0f} deg at {p[f'z{j}']:.1f} m (north "
-                     f"{pm(vx, c.get(f'vx{j}'), '+.3f')}, east {pm(vy, c.get(f'vy{j}'), '+.3f')})")
-    s = "the water current changes with depth: " + "; ".join(parts)
+                     f"{v_ci(vx, c.get(f'vx{j}'))}, east {v_ci(vy, c.get(f'vy{j}'))} m/s)")
+    s = "the water current changes with depth: " + ("; ".join(parts) or "no current at any knot")
     if p["sigma"] > 0:
         s += f"; it fluctuates by {p['sigma']:.3f} m/s over about {p['tau']:.0f} s"
     return s
