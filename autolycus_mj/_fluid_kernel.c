@@ -16,7 +16,9 @@
  * [vehicle 0 (AFK_NSTATE) | ...]. Their layout (the S_*, P_*, E_* offsets), AFK_LAYOUT_HASH and the effects' hook
  * functions afk_water() and afk_advance() are NOT written here: autolycus_mj/kernel.py generates them from its
  * LAYOUT (the effect modules' slots, autolycus_mj/effects/) into a header it puts in front of this file at build
- * time. Change AFK_ABI whenever the interface of this file (functions, afk_ctx) changes.
+ * time, and puts the effects' hook functions (their C code, declared in their modules) at the hook marker below.
+ * The thruster lag (P_ALPHA) and dead time (thrust given by the numpy chain) are the kernel's thrust modes.
+ * Change AFK_ABI whenever the interface of this file (functions, afk_ctx) changes.
  *
  * afk_run() additionally loops over physics steps, calling MuJoCo's mj_step through a function pointer that
  * the Python side takes from the already-loaded libmujoco, and checks the state after every step.
@@ -51,6 +53,9 @@ static inline void matvec6(const double *m, const double *v, double *out) {
         out[i] = r[0] * v[0] + r[1] * v[1] + r[2] * v[2] + r[3] * v[3] + r[4] * v[4] + r[5] * v[5];
     }
 }
+
+/* the effects' hook functions afk_water, afk_advance, afk_buoyancy, afk_moment, afk_thrust_map (kernel.py) */
+/* @AFK_EFFECT_HOOKS@ */
 
 /* C_RB(nu) nu about the origin. */
 static inline void rigid_coriolis(const double *S, const double *nu, double *out) {
@@ -148,19 +153,17 @@ static void vehicle_forces(const double *S, const double *P, const double *E, co
     dmp[4] += crs[0] * nr[2] * fabs(nr[2]); /* Mww w|w| */
     dmp[5] += crs[1] * nr[1] * fabs(nr[1]); /* Nvv v|v| */
 
-    /* restoring: buoyancy at r_b, weight at r_g, cg_offset moment */
+    /* restoring: buoyancy at r_b (with the effects' buoyancy hooks), weight at r_g, the effects' moments */
     const double *down = R + 6; /* earth z (down) in body axes */
-    double dz = depth - P[P_Z0];
-    if (!(dz > 0.0)) dz = dz != dz ? dz : 0.0; /* np.maximum(dz, 0) (propagates NaN) */
-    const double b = P[P_BUOY] - P[P_DBDZ] * dz + P[P_DB]; /* registry order: buoyancy_depth, buoyancy_offset */
+    const double b = afk_buoyancy(P, E, depth, P[P_BUOY]);
     const double W = S[S_WEIGHT];
-    double fb[3], fw[3], rst[6], mb[3], moff[3], mw[3];
+    double fb[3], fw[3], rst[6], mb[3], moff[3] = {0, 0, 0}, mw[3];
     for (int i = 0; i < 3; i++) {
         fb[i] = -b * down[i];
         fw[i] = W * down[i];
     }
     cross3(S + S_RB, fb, mb);
-    cross3(P + P_CG, fw, moff);
+    afk_moment(P, fw, moff);
     cross3(S + S_RG, fw, mw);
     for (int i = 0; i < 3; i++) {
         rst[i] = fb[i] + fw[i];
@@ -323,8 +326,7 @@ static void update_thrust(afk_ctx *c) {
         const double *cmd = c->command + 4 * (size_t)k;
         double *th = c->thrust + 4 * (size_t)k;
         for (int j = 0; j < 4; j++) {
-            double t = cmd[j] * pk[P_GAIN + j];
-            if (t < 0.0) t = t * pk[P_ETA];
+            const double t = afk_thrust_map(pk, j, cmd[j]); /* the effects' static map (gain, reverse loss) */
             th[j] = c->thrust_mode == AFK_THRUST_LAG ? th[j] + pk[P_ALPHA] * (t - th[j]) : t;
         }
     }

@@ -116,6 +116,11 @@ def test_layout_is_generated_from_the_registry_and_hashed() -> None:
         for sl in e.slots:
             assert f"#define {sl.macro} {lay.offsets[sl.macro]} " in lay.header()
     assert kernel.NPER == lay.nper and kernel.NSHARED == lay.nshared
+    src = kernel._source(lay).decode()
+    for e in REGISTRY.values():  # every effect's C hook code is compiled in
+        for code in (e.c_water, e.c_advance, e.c_buoyancy, e.c_moment, e.c_thrust_map, e.c_support):
+            assert code.strip().splitlines()[0] in src if code else True, e.name
+    assert kernel.HOOK_MARKER not in src
     swapped = lay.swapped("P_DB", "P_DBDZ")  # two one-number slots: same block sizes, other offsets
     assert (swapped.nshared, swapped.nper, swapped.nstate) == (lay.nshared, lay.nper, lay.nstate)
     assert swapped.hash != lay.hash

@@ -373,8 +373,11 @@ def check_effect(e: Effect) -> list[str]:
         bad.append("no `active` test")
     if e.state and (e.init_state is None or e.advance_state is None or not e.c_advance):
         bad.append("state without init_state, advance_state and c_advance")
-    if e.water is not None and not e.c_water:
-        bad.append("a water hook without its C code (c_water)")
+    for hook, c in (("water", "c_water"), ("buoyancy", "c_buoyancy"), ("restoring_moment", "c_moment")):
+        if getattr(e, hook) is not None and not getattr(e, c):
+            bad.append(f"a {hook} hook without its C code ({c})")
+    if e.thrust is not None and e.thrust[0] == "map" and not e.c_thrust_map:
+        bad.append("a thrust-map hook without its C code (c_thrust_map)")
     for other in e.separating:
         if other not in REGISTRY and other != e.name:
             bad.append(f"separating words for unknown effect {other!r}")

@@ -97,10 +97,14 @@ class Effect:
     advance_state: Callable[[Arrays, np.ndarray, float], None] | None = None
     # ----- compiled kernel
     slots: tuple[Slot, ...] = ()
-    # C statements of the generic hooks (names in scope: P per-vehicle params, E state, depth, cur[3], dcur[3])
-    c_water: str = ""
+    # C statements of the generic hooks, one per numpy hook (kernel.py assembles them into afk_water, afk_advance,
+    # afk_buoyancy, afk_moment, afk_thrust_map); names in scope: P the vehicle's parameters, E its effect state
+    c_water: str = ""  # (P, E, depth): add to cur[3] (earth-frame water velocity) and dcur[3] (its d/dz)
     c_advance: str = ""  # (P, E): advance the state one physics step
-    c_support: str = ""  # C helper functions the statements use (static)
+    c_buoyancy: str = ""  # (P, E, depth): change b, the buoyancy (N)
+    c_moment: str = ""  # (P, fw[3] the weight force in body axes): add to m[3], a restoring moment (N m)
+    c_thrust_map: str = ""  # (P, j the thruster index): change t, its thrust (N), in the static map stage
+    c_support: str = ""  # C helper functions the statements use (static; cross3 and matvec6 are defined)
 
     @property
     def parameters(self) -> tuple[str, ...]:

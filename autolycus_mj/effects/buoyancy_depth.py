@@ -44,6 +44,8 @@ EFFECT = Effect(
     fields={"dB_dz": column("buoyancy_depth", "dB_dz"), "z0": column("buoyancy_depth", "z0")},
     active=lambda e: bool((e.dB_dz != 0.0).any()),
     buoyancy=lambda e, depth: -(e.dB_dz * np.maximum(depth - e.z0, 0.0)),
+    # np.maximum(dz, 0) propagates NaN: so does this
+    c_buoyancy="{ double dz = depth - P[P_Z0]; if (!(dz > 0.0)) dz = dz != dz ? dz : 0.0; b = b - P[P_DBDZ] * dz; }",
     slots=(Slot("P_DBDZ", 1, lambda e, dt: e.dB_dz, "buoyancy_depth.dB_dz"),
            Slot("P_Z0", 1, lambda e, dt: e.z0, "buoyancy_depth.z0")),
     starts=_starts,

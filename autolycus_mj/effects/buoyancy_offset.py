@@ -23,6 +23,7 @@ EFFECT = Effect(
     fields={"dB": column("buoyancy_offset", "dB")},
     active=lambda e: bool((e.dB != 0.0).any()),
     buoyancy=lambda e, depth: e.dB,
+    c_buoyancy="b = b + P[P_DB];",
     slots=(Slot("P_DB", 1, lambda e, dt: e.dB, "buoyancy_offset.dB"),),
     starts=lambda dq, thrust: [{"buoyancy_offset.dB": 0.0}],
     explain=_explain,

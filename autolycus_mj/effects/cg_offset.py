@@ -40,6 +40,7 @@ EFFECT = Effect(
     fields={"cg_offset": stack(KEYS)},
     active=lambda e: bool((e.cg_offset != 0.0).any()),
     restoring_moment=_moment,
+    c_moment="{ double t[3]; cross3(P + P_CG, fw, t); for (int i = 0; i < 3; i++) m[i] += t[i]; }",
     slots=(Slot("P_CG", 3, lambda e, dt: e.cg_offset, "cg_offset: dx dy dz"),),
     starts=lambda dq, thrust: [{f"cg_offset.{k}": 0.0 for k in KEYS}],
     explain=_explain,

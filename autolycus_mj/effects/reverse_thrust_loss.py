@@ -36,6 +36,7 @@ EFFECT = Effect(
     validate=_validate,
     active=lambda e: bool((e.eta != 1.0).any()),
     thrust=("map", _reverse),
+    c_thrust_map="if (t < 0.0) t = t * P[P_ETA];",
     slots=(Slot("P_ETA", 1, lambda e, dt: e.eta, "reverse_thrust_loss.eta"),),
     starts=_starts,
     not_testable=_not_testable,

@@ -41,6 +41,7 @@ EFFECT = Effect(
     fields={"gain": stack(KEYS)},
     active=lambda e: bool((e.gain != 1.0).any()),
     thrust=("map", _gain),
+    c_thrust_map="t = t * P[P_GAIN + j];",
     slots=(Slot("P_GAIN", 4, lambda e, dt: e.gain, "thrust_gain: port stbd fore aft"),),
     starts=_starts,
     not_testable=_no_thrust,
