@@ -100,7 +100,11 @@ def test_true_model_residual_is_noise(clean_campaign):
     held = Problem(ev, ParamSpace([], c, Effects()), range(4))
     (r_held,) = run_one(ev, held.residuals_at([np.zeros(0)]))
     sp = ParamSpace(init_defs(ev, range(4), None), c, Effects())
-    assert any(d.prior is None for d in sp.defs) and any(d.prior is not None for d in sp.defs)
+    # measured components with their measurement as the prior, unmeasured ones with the weak resting prior
+    from autolycus_mj.identification._src.fit import WEAK_START_PRIOR
+
+    weak = [d for d in sp.defs if d.prior == 0.0 and d.prior_sigma == WEAK_START_PRIOR.get(d.key)]
+    assert weak and len(weak) < len(sp.defs), [(d.name, d.prior, d.prior_sigma) for d in sp.defs]
     prob = Problem(ev, sp, range(4))
     res = run_one(ev, levenberg_marquardt(prob, np.zeros(len(sp)), max_iter=15))
     r = res.r[: prob.n_data]

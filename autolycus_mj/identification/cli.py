@@ -75,8 +75,9 @@ def cmd_diagnose(args: argparse.Namespace) -> int:
         print(f"unexplained: {u['description']}")
     sm = d.fit.get("holdout_nrmse_summary") or {}
     if sm.get("reduction") is not None:
-        print(f"held-out NRMSE {sm['mean_nrmse_before']:.4f} -> {sm['mean_nrmse_after']:.4f} "
-              f"({100 * sm['reduction']:+.0f} %, mean over {len(sm['channels'])} channel(s): {sm['basis']})")
+        print(f"held-out NRMSE down {100 * sm['reduction']:.0f} % (geometric mean of the per-channel ratios over "
+              f"{len(sm['channels'])} channel(s): {sm['basis']}; mean NRMSE {sm['mean_nrmse_before']:.4f} -> "
+              f"{sm['mean_nrmse_after']:.4f})")
     print(f"wrote {Path(args.out) / 'diagnosis.json'} ({d.wall_time_s:.0f} s)")
     return 0
 

@@ -16,7 +16,10 @@ simulation (not a one-step prediction).
 from __future__ import annotations
 
 import math
+import os
+import threading
 from collections.abc import Callable, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import mujoco
@@ -30,8 +33,29 @@ from ...vehicle import Coefficients, Vehicle, load_vehicle
 from .common import STATE, STATE_INDEX, estimate_noise, local_fit, local_fit_sd
 
 CHUNK = 256
-_CACHE: dict[tuple[int, float, int], Simulator] = {}
+MIN_SPLIT = 48  # a batch of at least this many jobs is split over the worker threads
+
+
+def default_threads() -> int:
+    """Worker threads for batched simulation: ``AUTOLYCUS_THREADS`` or the CPUs this process may use (at most
+    8). The stepping loop runs in C without the GIL, so separate batches run in parallel."""
+    env = os.environ.get("AUTOLYCUS_THREADS")
+    if env:
+        try:
+            n = int(env)
+        except ValueError:
+            raise ValueError(f"AUTOLYCUS_THREADS={env!r}: expected a whole number of threads") from None
+        if n < 1:
+            raise ValueError(f"AUTOLYCUS_THREADS={env!r}: expected at least 1")
+        return n
+    try:
+        n = len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        n = os.cpu_count() or 1
+    return max(1, min(n, 8))
+_CACHE: dict[tuple[int, float, int, int], Simulator] = {}
 _CACHE_MAX = 48
+_CACHE_LOCK = threading.Lock()
 
 
 ANCHOR_K = 3.0  # soft anchoring: full pull once the simulation is ~ANCHOR_K anchor-sigmas off
@@ -67,6 +91,7 @@ class Prepared:
     prior: dict[str, tuple[float, float]] = field(default_factory=dict)
     anchors: dict[int, np.ndarray] = field(default_factory=dict)  # sample index -> (12,) with NaN
     anchor_sigma: dict[str, float] = field(default_factory=dict)  # uncertainty of an anchor value
+    t_offset: float = 0.0  # s: time of the first sample after the recording's first (a window of it)
 
     @property
     def duration(self) -> float:
@@ -84,13 +109,20 @@ def prepare(
     channels: Sequence[str] | None = None,
     sigma: dict[str, float] | None = None,
     t_end: float | None = None,
+    t_start: float = 0.0,
 ) -> Prepared:
-    """Physics-step grid, measured state, noise estimates, initial state and anchors of one recording."""
+    """Physics-step grid, measured state, noise estimates, initial state and anchors of one recording (or of
+    its window ``t_start``..``t_end``, s after its first sample: a window starts at its first sample in it,
+    and the sidecar's ``initial_state``, a measurement at the recording's start, does not apply to it)."""
     t = rec.t - rec.t[0]
-    keep = np.ones(len(t), dtype=bool) if t_end is None else t <= t_end + 1e-9
-    t = t[keep]
-    if len(t) < 3:
-        raise RecordingError(f"{rec.name}: fewer than 3 samples to fit")
+    keep = t >= t_start - 1e-9
+    if t_end is not None:
+        keep &= t <= t_end + 1e-9
+    if len(t[keep]) < 3:
+        raise RecordingError(f"{rec.name}: fewer than 3 samples to fit"
+                             + (f" in {t_start:g}-{t_end:g} s" if t_start > 0 else ""))
+    t_offset = float(t[keep][0])
+    t = t[keep] - t_offset
     steps = np.rint(t / dt).astype(int)
     if np.any(np.diff(steps) <= 0):
         i = int(np.argmax(np.diff(steps) <= 0))
@@ -124,7 +156,7 @@ def prepare(
         rc = float(np.median(np.diff(tc))) if tc.size > 1 else rate
         hwc[c] = max(0.5, 2.5 * rc)
 
-    eta0, nu0, prior, init_known = _initial_state(rec, t, y, measured, sig, hwc)
+    eta0, nu0, prior, init_known = _initial_state(rec, t, y, measured, sig, hwc, sidecar=t_offset == 0.0)
     unmeasured = tuple(k for k in ("u", "v", "w", "p", "q", "r") if k not in measured)
     anchors: dict[int, np.ndarray] = {}
     if segment is not None and segment > 0:
@@ -151,7 +183,7 @@ def prepare(
     return Prepared(
         rec=rec, name=rec.name, t=t, steps=steps, cmd=cmd, y=y, channels=tuple(measured), sigma=sig,
         ballast=rec.ballast, eta0=eta0, nu0=nu0, init_known=bool(init_known), unmeasured_nu0=unmeasured,
-        prior=prior, anchors=anchors, anchor_sigma=anchor_sigma,
+        prior=prior, anchors=anchors, anchor_sigma=anchor_sigma, t_offset=t_offset,
     )
 
 
@@ -183,7 +215,7 @@ def _sidecar_noise(rec: Recording) -> dict[str, float]:
 
 def _initial_state(
     rec: Recording, t: np.ndarray, y: np.ndarray, measured: Sequence[str], sig: dict[str, float],
-    hw: dict[str, float]
+    hw: dict[str, float], sidecar: bool = True
 ) -> tuple[np.ndarray, np.ndarray, dict[str, tuple[float, float]], bool]:
     """Start guess (eta0, nu0) and the measurements of the initial state (component -> (value, sigma)).
 
@@ -197,7 +229,7 @@ def _initial_state(
         v0, f = local_fit_sd(t, y[:, STATE_INDEX[c]], 0.0, hw[c])
         if math.isfinite(v0):
             prior[c] = (v0, max(f, 0.3) * sig[c])
-    st = rec.meta.get("initial_state")
+    st = rec.meta.get("initial_state") if sidecar else None
     known = False
     if isinstance(st, dict) and st:
         sd_meta = rec.meta.get("initial_state_sigma") or {}
@@ -261,18 +293,24 @@ class Evaluator:
         dt: float = 0.01,
         factory: SimulatorFactory | None = None,
         chunk: int = CHUNK,
+        threads: int | None = None,
     ) -> None:
         self.recs = list(recordings)
         self.vehicle = vehicle if vehicle is not None else load_vehicle()
         self.dt = float(dt)
         self.factory = factory
         self.chunk = int(chunk)
+        self.threads = default_threads() if threads is None else max(1, int(threads))
+        self._pool: ThreadPoolExecutor | None = None
+        self._stat_lock = threading.Lock()
         self._sims: dict[int, Simulator] = {}
         self._m_rb: np.ndarray | None = None
         self.vehicle_steps = 0
         self.batches = 0
         # recording -> a copy truncated to its first seconds (see add_init_copies)
         self.init_copies: dict[int, int] = {}
+        # (recording, horizon, span) -> its window copies (see add_window_copies)
+        self._window_copies: dict[tuple[int, float, tuple[float, float] | None], list[tuple[int, int, int]]] = {}
 
     def add_init_copies(self, recs: Sequence[int], seconds: float = 10.0) -> list[int]:
         """Truncated copies (first ``seconds``, the same noise estimates and start measurements, no anchors)
@@ -282,11 +320,41 @@ class Evaluator:
             if r not in self.init_copies:
                 p = self.recs[r]
                 t_end = min(p.duration, max(seconds, float(p.t[min(4, len(p.t) - 1)])))
-                cp = prepare(p.rec, self.dt, segment=None, channels=p.channels, sigma=p.sigma, t_end=t_end)
+                cp = prepare(p.rec, self.dt, segment=None, channels=p.channels, sigma=p.sigma,
+                             t_start=p.t_offset, t_end=p.t_offset + t_end)
                 cp.eta0, cp.nu0, cp.prior = p.eta0.copy(), p.nu0.copy(), dict(p.prior)
+                cp.name = p.name
                 self.init_copies[r] = len(self.recs)
                 self.recs.append(cp)
             out.append(self.init_copies[r])
+        return out
+
+    def add_window_copies(self, r: int, horizon: float, span: tuple[float, float] | None = None
+                          ) -> list[tuple[int, int, int]]:
+        """Recording ``r`` (or its part ``span``, s) cut into consecutive windows of about ``horizon`` s, each a
+        recording of its own (no anchors, the parent's noise estimates; its start is to be estimated from its own
+        first seconds): a list of (index of the copy, first sample, end sample) in the parent's samples."""
+        key = (r, float(horizon), span)
+        if key in self._window_copies:
+            return self._window_copies[key]
+        p = self.recs[r]
+        a, b = span if span is not None else (0.0, p.duration)
+        n = max(1, int(math.floor((b - a) / horizon + 0.5)))
+        edges = [a + (b - a) * k / n for k in range(n + 1)]
+        out = []
+        for k in range(n):
+            k0 = int(np.searchsorted(p.t, edges[k] - 1e-9))
+            k1 = len(p.t) if k == n - 1 else int(np.searchsorted(p.t, edges[k + 1] - 1e-9))
+            if k1 - k0 < 3:
+                continue
+            cp = prepare(p.rec, self.dt, segment=None, channels=p.channels, sigma=p.sigma,
+                         t_start=p.t_offset + float(p.t[k0]), t_end=p.t_offset + float(p.t[k1 - 1]))
+            if len(cp.t) != k1 - k0:
+                raise RuntimeError(f"{p.name}: window {k} has {len(cp.t)} samples, expected {k1 - k0}")
+            cp.name = f"{p.name}#w{k}"
+            self.recs.append(cp)
+            out.append((len(self.recs) - 1, k0, k1))
+        self._window_copies[key] = out
         return out
 
     # ------------------------------------------------------------------ simulators
@@ -297,14 +365,16 @@ class Evaluator:
                 self._sims[size] = self.factory(size, self.dt)
                 self._sims[size].model.opt.disableflags |= _DISABLE
             return self._sims[size], size
-        key = (size, self.dt, id(self.vehicle))
-        if key not in _CACHE:
-            if len(_CACHE) >= _CACHE_MAX:
-                _CACHE.pop(next(iter(_CACHE)))
+        key = (size, self.dt, id(self.vehicle), threading.get_ident())  # one simulator per thread
+        sim = _CACHE.get(key)
+        if sim is None:
             sim = Simulator(self.vehicle, n=size, dt=self.dt, visuals=False)  # no geoms, sites, sensors
             sim.model.opt.disableflags |= _DISABLE
-            _CACHE[key] = sim
-        return _CACHE[key], size
+            with _CACHE_LOCK:
+                while len(_CACHE) >= _CACHE_MAX:
+                    _CACHE.pop(next(iter(_CACHE)))
+                _CACHE[key] = sim
+        return sim, size
 
     def m_rb(self) -> np.ndarray:
         if self._m_rb is None:
@@ -324,14 +394,24 @@ class Evaluator:
         groups: dict[bool, list[int]] = {}
         for i in ok_idx:
             groups.setdefault(jobs[i].effects.params("thruster_deadtime")["delay"] > 0, []).append(i)
+        parts: list[list[int]] = []
         for idx in groups.values():
             # long and short recordings apart, so short ones do not wait for long ones
             idx.sort(key=lambda i: self.recs[jobs[i].rec].steps[-1])
-            for a in range(0, len(idx), self.chunk):
-                part = idx[a : a + self.chunk]
-                res = self._run_chunk([jobs[i] for i in part])
-                for i, r in zip(part, res, strict=True):
-                    out[i] = r
+            n_parts = math.ceil(len(idx) / self.chunk)
+            if self.threads > 1 and len(idx) >= MIN_SPLIT:  # enough for every thread
+                n_parts = max(n_parts, min(self.threads, len(idx) // (MIN_SPLIT // 2)))
+            size = math.ceil(len(idx) / n_parts)
+            parts += [idx[a : a + size] for a in range(0, len(idx), size)]
+        if self.threads > 1 and len(parts) > 1 and self.factory is None:
+            if self._pool is None:
+                self._pool = ThreadPoolExecutor(max_workers=self.threads, thread_name_prefix="autolycus-sim")
+            results = list(self._pool.map(lambda part: self._run_chunk([jobs[i] for i in part]), parts))
+        else:
+            results = [self._run_chunk([jobs[i] for i in part]) for part in parts]
+        for part, res in zip(parts, results, strict=True):
+            for i, r in zip(part, res, strict=True):
+                out[i] = r
         return out
 
     def _run_chunk(self, jobs: list[Job]) -> list[np.ndarray | None]:
@@ -402,6 +482,7 @@ class Evaluator:
         qvel_all = sim.data.qvel.reshape(size, 6)
         raw_p = np.empty((n_inst, size, 7))
         raw_v = np.empty((n_inst, size, 6))
+        steps = 0
         for i in range(n_inst):
             raw_p[i] = qpos_all
             raw_v[i] = qvel_all
@@ -427,8 +508,10 @@ class Evaluator:
                 sim.set_command(cmd[i])
                 k = int(grid[i + 1] - grid[i])
                 sim.step(k)
-                self.vehicle_steps += k * size
-        self.batches += 1
+                steps += k * size
+        with self._stat_lock:
+            self.vehicle_steps += steps
+            self.batches += 1
         out = []
         for v in range(n):
             e_, n_, _ = frames.mujoco_to_sname(raw_p[pos[v], v], raw_v[pos[v], v])

@@ -54,19 +54,20 @@ def demo_diagnosis(out_dir: Path, quick: bool = False) -> dict:
     Reports in ``out_dir/synthetic/``, ``out_dir/thesis_descent/`` and ``out_dir/narrow_turn/``. ``quick``: a
     two-maneuver campaign (descent, depth_steps) and one effect at most. Returns the printed summary."""
     from ...recording import atomic_write_text
+    from ...truth import campaign
     from .diagnose import diagnose
     from .narrow_turn import assess, load_thesis_narrow_turn
     from .reconstruction import load_thesis_descent
-    from .synth import synthesize_campaign
 
     out = Path(out_dir)
     t0 = time.perf_counter()
     maneuvers = ("descent", "depth_steps") if quick else ("surge", "descent", "turn", "depth_steps")
-    print(f"  synthesising a campaign ({', '.join(maneuvers)} + held-out) with {DEMO_EFFECT} concealed", flush=True)
-    camp = synthesize_campaign(DEMO_EFFECT, seed=1, maneuvers=maneuvers)
-    paths = camp.write(out / "campaign", truth_dir=out / "truth")
-    print(f"  diagnosing it (progress below; report in {out / 'synthetic'})", flush=True)
-    d_syn = diagnose(paths["recordings"], holdout=paths["holdout"], out_dir=out / "synthetic",
+    print(f"  recording a campaign ({', '.join(maneuvers)} + held-out) from the independent truth model "
+          f"(autolycus_mj.truth) with {DEMO_EFFECT} concealed, channels u z theta psi", flush=True)
+    camp = campaign(out / "campaign", effects=DEMO_EFFECT, channels="real", seed=1, maneuvers=maneuvers)
+    print(f"  diagnosing it (progress below; report in {out / 'synthetic'}; the truth is in {camp.truth_path}, "
+          f"not read)", flush=True)
+    d_syn = diagnose(camp.recordings, holdout=camp.holdout, out_dir=out / "synthetic",
                      max_effects=1 if quick else 3, verbose=True)
     print(f"  diagnosing the thesis's 53.4 g descent reconstruction (report in {out / 'thesis_descent'})", flush=True)
     d_th = diagnose([load_thesis_descent()], out_dir=out / "thesis_descent", max_effects=1 if quick else 3,

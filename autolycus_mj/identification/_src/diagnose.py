@@ -40,7 +40,16 @@ from .common import (
     smooth_derivative,
     wrap,
 )
-from .fit import estimate_starts, init_defs, initial_states, nrmse, select_coefficients, summarize
+from .fit import (
+    HOLDOUT_HORIZON,
+    START_WINDOW,
+    holdout_predictions,
+    init_defs,
+    initial_states,
+    nrmse,
+    select_coefficients,
+    summarize,
+)
 from .library import CANDIDATES, LOCATORS, explain, not_testable_reason, separating_words, starts
 from .lm import LMResult, Problem, levenberg_marquardt, run_concurrently, run_one
 from .params import INIT_STATE, ParamDef, ParamSpace, coefficient_param, effect_param, with_start
@@ -65,7 +74,7 @@ class Criteria:
     screen_chi2: float = 20.0  # predicted effective chi^2 improvement worth a full refit
     screen_fraction: float = 0.05  # ... and at least this share of the best candidate's predicted improvement
     max_full_fits: int = 4
-    min_holdout_improvement: float = 0.02  # a named effect must improve the held-out (free-run) chi^2 by 2 %
+    min_holdout_improvement: float = 0.02  # a named effect must improve the held-out prediction chi^2 by 2 %
     # ... also when there are no held-out recordings and the held-out part is the last 30 % of each fitted
     # recording? Off: that tail is an extrapolation (a descent's tail lies deeper than anything fitted), so a
     # worse free-run there is not evidence of a fit "to something else"; it is reported, not used to veto
@@ -74,7 +83,7 @@ class Criteria:
     # (maximum likelihood with unknown per-channel misfit variance); off by default: it down-weights exactly
     # the channels where a missing effect shows (with it on, current, linear damping and CG offset failed)
     reweight_channels: bool = False
-    misfit_sigma: float = 3.0  # held-out channels whose baseline free-run RMS error exceeds this (noise sigma)
+    misfit_sigma: float = 3.0  # held-out channels whose baseline prediction RMS error exceeds this (noise sigma)
     propose_terms: bool = True  # search free-form force terms when a residual stays unexplained (_src/terms.py)
 
 
@@ -256,23 +265,18 @@ def _space(
 
 
 def _holdout_chi2(ev: Evaluator, idx: Sequence[int], models: Sequence[tuple[Coefficients, Effects]],
-                  windows: dict[int, tuple[float, float]],
-                  starts_: Sequence[dict[int, np.ndarray]] | None = None) -> list[float]:
-    """Free-run chi^2 (noise units) of each model on the held-out recordings from its own estimated starts
-    (``starts_``; None: estimated here from their first seconds, :func:`fit.estimate_starts`), all in one
-    batch."""
-    if starts_ is None:
-        starts_ = estimate_starts(ev, idx, models)
-    jobs = [Job(i, c, e, st[i][:6] if i in st else None, st[i][6:] if i in st else None, anchor=False)
-            for (c, e), st in zip(models, starts_, strict=True) for i in idx]
-    res = ev.run(jobs)
-    out = []
+                  windows: dict[int, tuple[float, float]]) -> list[dict[tuple[int, str], tuple[float, int]] | None]:
+    """Held-out prediction chi^2 (noise units) of each model per (recording, channel) block, as
+    (chi^2, samples) (:func:`fit.holdout_predictions`: windows of the held-out recordings, each from its start
+    estimated under that model), all in one batch; None for a model whose prediction diverged."""
+    preds = holdout_predictions(ev, idx, models, windows)
+    out: list[dict[tuple[int, str], tuple[float, int]] | None] = []
     for k in range(len(models)):
-        tot = 0.0
-        for j, i in enumerate(idx):
-            s = res[k * len(idx) + j]
+        blocks: dict[tuple[int, str], tuple[float, int]] | None = {}
+        for i in idx:
+            s = preds[k][i]
             if s is None:
-                tot = math.inf
+                blocks = None
                 break
             p = ev.recs[i]
             sel = np.ones(len(p.t), bool)
@@ -280,13 +284,34 @@ def _holdout_chi2(ev: Evaluator, idx: Sequence[int], models: Sequence[tuple[Coef
                 sel = (p.t >= windows[i][0]) & (p.t <= windows[i][1])
             for c in p.channels:
                 q = STATE_INDEX[c]
-                m = sel & np.isfinite(p.y[:, q])
+                m = sel & np.isfinite(p.y[:, q]) & np.isfinite(s[:, q])
                 e = s[m, q] - p.y[m, q]
                 if c in ("phi", "theta", "psi"):
                     e = wrap(e)
-                tot += float(np.sum((e / p.sigma[c]) ** 2))
-        out.append(tot)
+                blocks[(i, c)] = (float(np.sum((e / p.sigma[c]) ** 2)), int(m.sum()))  # type: ignore[index]
+        out.append(blocks)
     return out
+
+
+def holdout_total(blocks: dict[tuple[int, str], tuple[float, int]] | None) -> float:
+    """The summed held-out chi^2 of :func:`_holdout_chi2`'s blocks (inf: diverged)."""
+    return math.inf if blocks is None else float(sum(v for v, _ in blocks.values()))
+
+
+def holdout_improvement(before: dict[tuple[int, str], tuple[float, int]] | None,
+                        after: dict[tuple[int, str], tuple[float, int]] | None) -> float:
+    """How much a model improves the held-out prediction over another: 1 - the geometric mean over the
+    (recording, channel) blocks of (chi^2_after + n) / (chi^2_before + n) (n samples: a block at the noise level
+    has chi^2 ~ n, so it counts as about unchanged rather than as a noisy ratio). Each block has one vote: one
+    channel neither model can predict (here the yaw of an open-loop unstable vehicle, hundreds of sigma off in
+    both) cannot outweigh the channels an effect acts on, as it does in a plain sum. -inf: ``after`` diverged."""
+    if after is None:
+        return -math.inf
+    if before is None:
+        return 1.0
+    logs = [math.log((after[b][0] + after[b][1]) / (before[b][0] + before[b][1]))
+            for b in before if b in after and before[b][1] > 0]
+    return 1.0 - math.exp(float(np.mean(logs))) if logs else 0.0
 
 
 def _reweighted(m: _Model) -> _Model:
@@ -818,8 +843,8 @@ def diagnose(
         for name, m in best.items():
             st = _stats(current, m, name, crit)
             h0, h1 = hchi[0], hchi[1 + names_b.index(name)]
-            st["holdout_chi2_before"], st["holdout_chi2_after"] = h0, h1
-            st["holdout_improvement"] = (1 - h1 / h0) if h0 > 0 and math.isfinite(h1) else -math.inf
+            st["holdout_chi2_before"], st["holdout_chi2_after"] = holdout_total(h0), holdout_total(h1)
+            st["holdout_improvement"] = holdout_improvement(h0, h1)
             params_, ci, sig, excl, warns, at_bound = _candidate_summary(m, name)
             st["ci_excludes_neutral"] = excl
             st["at_bound"] = at_bound
@@ -829,8 +854,9 @@ def diagnose(
             ok = st["significant"] and excl and material and not at_bound and generalises
             reason = None
             if st["significant"] and excl and material and not at_bound and not generalises:
-                reason = (f"does not generalise: it changes the held-out free-run chi^2 by "
-                          f"{-100 * st['holdout_improvement']:+.0f} % (a fit to something else)")
+                reason = (f"does not generalise: it changes the held-out prediction chi^2 by "
+                          f"{-100 * st['holdout_improvement']:+.0f} % (geometric mean over recording/channel blocks: "
+                          f"a fit to something else)")
             elif at_bound:
                 reason = (f"implausible: {', '.join(at_bound)} ran to the bound of its physical range (it is "
                           f"absorbing a misfit of another kind)")
@@ -929,10 +955,8 @@ def diagnose(
             if full in fv:
                 ent["parameters"][k] = fv[full]
         ent["explanation"] = explain(ent["name"], ent["parameters"], ent["ci"], ent["identified_parameters"])
-    st_b, st_a, st_t = estimate_starts(ev, hold_idx, [(c0, e0), (c1, e1), (base, Effects())])
-    free_before = _free_run(ev, hold_idx, c0, e0, st_b)
-    free_after = _free_run(ev, hold_idx, c1, e1, st_a)
-    free_thesis = _free_run(ev, hold_idx, base, Effects(), st_t)
+    free_before, free_after, free_thesis = holdout_predictions(ev, hold_idx, [(c0, e0), (c1, e1), (base, Effects())],
+                                                               windows)
     nr_before = nrmse(ev, free_before, hold_idx, windows)
     nr_after = nrmse(ev, free_after, hold_idx, windows)
     nr_thesis = nrmse(ev, free_thesis, hold_idx, windows)
@@ -954,7 +978,8 @@ def diagnose(
                   if current.result.r is not None else None},
         "nrmse_reduction": red(nr_before, nr_after),
         "nrmse_definition": "RMS(simulated - measured) / peak-to-peak of the measurement (at least 4 noise sigma), "
-                            "free-run simulation of each held-out recording from its initial state",
+                            f"prediction of each held-out recording in windows of about {HOLDOUT_HORIZON:g} s, "
+                            f"each simulated from its start state estimated from its own first {START_WINDOW:g} s",
         "selection": selection,
         "segment_s": segment,
         "dt": dt,
@@ -987,8 +1012,9 @@ def diagnose(
 
 
 NRMSE_CRITERION = (
-    "held-out NRMSE reduction = 1 - mean(NRMSE after) / mean(NRMSE before), the means taken over the held-out "
-    "(recording, channel) pairs where the baseline model's free-run misfit is significant (RMS error > "
+    "held-out NRMSE reduction = 1 - the geometric mean of NRMSE after / NRMSE before (each channel one vote: a "
+    "channel no model predicts, with a large NRMSE in both, cannot mask the others), over the held-out "
+    "(recording, channel) pairs where the baseline model's prediction misfit is significant (RMS error > "
     "{k:g} noise sigma; a model that explains the data leaves about 1 sigma); NRMSE = RMS(simulated - measured) / "
     "peak-to-peak of the measurement (at least 4 sigma); if no held-out channel has such a misfit, over all of them"
 )
@@ -1034,13 +1060,16 @@ def _nrmse_summary(ev: Evaluator, hold_idx: Sequence[int], windows: dict[int, tu
                  if math.isfinite(nr_before[rn][c]) and math.isfinite(nr_after[rn][c])]
     b = float(np.mean([nr_before[rn][c] for rn, c in pairs])) if pairs else None
     a = float(np.mean([nr_after[rn][c] for rn, c in pairs])) if pairs else None
+    ratios = [nr_after[rn][c] / nr_before[rn][c] for rn, c in pairs if nr_before[rn][c] > 0]
+    gm = float(np.exp(np.mean(np.log(np.maximum(ratios, 1e-12))))) if ratios else None
     return {
         "definition": NRMSE_CRITERION.format(k=crit.misfit_sigma),
         "basis": basis,
         "channels": [f"{rn}/{c}" for rn, c in pairs],
         "baseline_rms_sigma": rs,
         "mean_nrmse_before": b, "mean_nrmse_after": a,
-        "reduction": (1 - a / b) if (a is not None and b) else None,
+        "reduction": (1 - gm) if gm is not None else None,
+        "reduction_of_mean": (1 - a / b) if (a is not None and b) else None,
     }
 
 

@@ -154,9 +154,20 @@ def init_defs(ev: Evaluator, recs: Sequence[int], free_initial: bool | None) -> 
             if c in p.prior:
                 mu, sd = p.prior[c]
                 out.append(init_param(c, i, p.name, float(start[k]), prior=mu, prior_sigma=sd))
+            elif c in WEAK_START_PRIOR:
+                out.append(init_param(c, i, p.name, float(start[k]), prior=0.0, prior_sigma=WEAK_START_PRIOR[c]))
             elif c not in _NO_INFLUENCE:
                 out.append(init_param(c, i, p.name, float(start[k])))
     return out
+
+
+# Unmeasured start components that have a physical resting value get a weak prior there (1 sigma, SI): a slow
+# AUV's sway/heave speeds, angular rates and roll are small. Without it a component the data barely see
+# wanders to absurd values (measured: a roll rate of 0.61 rad/s estimated from 10 s at rest), and an open-loop
+# unstable mode (this vehicle's yaw at speed) turns it into a 90 deg heading error in a free run.
+WEAK_START_PRIOR: dict[str, float] = {
+    "phi": 0.1, "theta": 0.1, "u": 0.3, "v": 0.05, "w": 0.05, "p": 0.05, "q": 0.05, "r": 0.05,
+}
 
 
 def select_coefficients(
@@ -350,6 +361,57 @@ def estimate_starts(ev: Evaluator, recs: Sequence[int], models: Sequence[tuple[C
     for sp, res in zip(spaces, results, strict=True):
         st = initial_states(sp, res.x, ev) if res.success else {}
         out.append({r: st[c] for r, c in zip(recs, copies, strict=True) if c in st})
+    return out
+
+
+HOLDOUT_HORIZON = 60.0  # s: held-out recordings are predicted in windows of about this length
+
+
+def holdout_predictions(ev: Evaluator, recs: Sequence[int], models: Sequence[tuple[Coefficients, Effects]],
+                        windows: dict[int, tuple[float, float]] | None = None, *,
+                        horizon: float = HOLDOUT_HORIZON) -> list[dict[int, np.ndarray | None]]:
+    """Each model's prediction of the held-out recordings ``recs`` (their part ``windows[r]`` where given, NaN
+    elsewhere): every recording is cut into windows of about ``horizon`` s, each window's start state is
+    estimated from its own first :data:`START_WINDOW` s under that model (:func:`estimate_starts`) and the
+    window is simulated from there without anchors; the windows are joined (angles on the recording's own
+    unwrapping). A free run over a long log (a mission of many minutes) is no test of a model of an open-loop
+    unstable vehicle: this one's yaw at full speed grows e-fold about every 5 s, so a start yaw rate off by
+    1e-4 rad/s, far below what any log resolves, ends 40 deg off after a minute. Too short a horizon hides the
+    slow effects instead (measured on a campaign with buoyancy_depth concealed: the held-out NRMSE reduction
+    fell from 34 % with 30 s windows to 17 % with 20 s). A channel no model can predict (the heading of a
+    straight run) is left to the scoring, which gives each channel one vote. Returns, per model,
+    recording -> (K, 12) states (None: a window diverged)."""
+    from .batch import Job
+
+    wins = {r: ev.add_window_copies(r, horizon, (windows or {}).get(r)) for r in recs}
+    flat = [w for r in recs for w, _, _ in wins[r]]
+    starts = estimate_starts(ev, flat, models)
+    jobs = [Job(w, c, e, st[w][:6] if w in st else None, st[w][6:] if w in st else None, anchor=False)
+            for (c, e), st in zip(models, starts, strict=True) for w in flat]
+    res = ev.run(jobs)
+    out: list[dict[int, np.ndarray | None]] = []
+    for m in range(len(models)):
+        sims = dict(zip(flat, res[m * len(flat):(m + 1) * len(flat)], strict=True))
+        d: dict[int, np.ndarray | None] = {}
+        for r in recs:
+            p = ev.recs[r]
+            full: np.ndarray | None = np.full((len(p.t), 12), np.nan)
+            for w, k0, k1 in wins[r]:
+                s = sims[w]
+                if s is None or full is None:
+                    full = None
+                    continue
+                s = s.copy()
+                for c in ("phi", "theta", "psi"):  # the window's own unwrapping -> the recording's
+                    i = STATE_INDEX[c]
+                    yw, yp = ev.recs[w].y[:, i], p.y[k0:k1, i]
+                    ok = np.isfinite(yw) & np.isfinite(yp)
+                    if ok.any():
+                        j = int(np.argmax(ok))
+                        s[:, i] += 2 * np.pi * np.round((yp[j] - yw[j]) / (2 * np.pi))
+                full[k0:k1] = s
+            d[r] = full
+        out.append(d)
     return out
 
 

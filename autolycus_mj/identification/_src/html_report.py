@@ -21,6 +21,7 @@ import numpy as np
 
 from ...atomic import atomic_write_text
 from .common import DOF, INTEGRATING, STATE_INDEX, UNIT, smooth_derivative, wrap
+from .fit import HOLDOUT_HORIZON
 
 if TYPE_CHECKING:
     from .diagnose import Diagnosis
@@ -230,9 +231,9 @@ def _holdout_section(diag: Diagnosis) -> str:
     sm = f.get("holdout_nrmse_summary") or {}
     crit = ""
     if sm.get("reduction") is not None:
-        crit = (f"<p><b>Held-out criterion</b>: mean NRMSE {sm['mean_nrmse_before']:.4f} → "
-                f"{sm['mean_nrmse_after']:.4f}, reduction {100 * sm['reduction']:.0f} % over "
-                f"{len(sm['channels'])} channel(s) ({_e(sm['basis'])}).</p>")
+        crit = (f"<p><b>Held-out criterion</b>: NRMSE reduction {100 * sm['reduction']:.0f} % (geometric mean of "
+                f"the per-channel ratios) over {len(sm['channels'])} channel(s) ({_e(sm['basis'])}); their mean "
+                f"NRMSE {sm['mean_nrmse_before']:.4f} → {sm['mean_nrmse_after']:.4f}.</p>")
     return (f"<p>Held out: {_e(f['holdout_mode'])}. Sorted by the NRMSE after, worst first.</p>"
             + _table(["recording", "channel", "thesis", "before", "after", "reduction"], out, cls, num={2, 3, 4, 5})
             + f"<p class='muted'>NRMSE: {_e(f['nrmse_definition'])}.</p>" + crit)
@@ -293,8 +294,8 @@ def write_html_report(diag: Diagnosis, out: Path, images: list[tuple[str, str]] 
     summ.append("Physics left out: " + (", ".join(f"<b>{_e(n)}</b>" for n in diag.named) or "none found") + ".")
     sm = diag.fit.get("holdout_nrmse_summary") or {}
     if sm.get("reduction") is not None:
-        summ.append(f"Held-out NRMSE {sm['mean_nrmse_before']:.4f} → {sm['mean_nrmse_after']:.4f} "
-                    f"({100 * sm['reduction']:+.0f} %).")
+        summ.append(f"Held-out NRMSE down {100 * sm['reduction']:.0f} % (geometric mean of the per-channel "
+                    f"ratios; mean {sm['mean_nrmse_before']:.4f} → {sm['mean_nrmse_after']:.4f}).")
     parts.append(f"<div class='summary'><p>{' '.join(summ)}</p></div>")
 
     pl = diag._plots
@@ -314,7 +315,7 @@ def write_html_report(diag: Diagnosis, out: Path, images: list[tuple[str, str]] 
     parts.append(_finding_lists(diag))
     if pl:
         parts.append("<h2>Residual correlates</h2>" + _correlates_section(diag))
-    parts.append("<h2>Held-out NRMSE (free-run simulation)</h2>" + _holdout_section(diag))
+    parts.append(f"<h2>Held-out NRMSE (prediction, windows of {HOLDOUT_HORIZON:g} s)</h2>" + _holdout_section(diag))
     if diag.rejected:
         parts.append("<h2>Rejected candidates</h2>" + _table(
             ["effect", "reason"], [[_e(r["name"]), _e(r["reason"])] for r in diag.rejected]))

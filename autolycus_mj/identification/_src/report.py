@@ -11,6 +11,7 @@ import numpy as np
 from ...atomic import atomic_output
 from ...recording import Recording, atomic_write_text
 from .common import STATE_INDEX, UNIT, display_scale, wrap
+from .fit import HOLDOUT_HORIZON
 from .html_report import write_html_report
 
 if TYPE_CHECKING:
@@ -141,7 +142,8 @@ def write_report(diag: Diagnosis, out: Path) -> None:
                        "fitted recordings: measured vs simulated (free run) before and after", diag.mismatch)
             images.append(("Fitted recordings", "fit_recordings.png"))
             _plot_runs(ev, pl["hold_idx"], pl["before"], pl["after"], out / "holdout.png",
-                       "held-out recordings: measured vs simulated (free run) before and after",
+                       f"held-out recordings: measured vs predicted (windows of {HOLDOUT_HORIZON:g} s) before "
+                       "and after",
                        windows=pl.get("windows"))
             images.append(("Held-out recordings", "holdout.png"))
             _plot_residuals(diag, out / "residuals.png")
@@ -204,7 +206,8 @@ def write_report(diag: Diagnosis, out: Path) -> None:
               for p in diag.proposed]
         L += [""] + [f"- {e}." for e in dict.fromkeys(p["explanation"] for p in diag.proposed)] + [""]
     f = diag.fit
-    L += ["## Held-out NRMSE (free-run simulation)", "", f"Held out: {f['holdout_mode']}.", "",
+    L += [f"## Held-out NRMSE (prediction, windows of {HOLDOUT_HORIZON:g} s)", "",
+          f"Held out: {f['holdout_mode']}.", "",
           "| recording | channel | thesis | before | after | reduction |", "|---|---|---|---|---|---|"]
     for rn, d in f["before"]["holdout_nrmse"].items():
         for c, v in d.items():
@@ -216,8 +219,9 @@ def write_report(diag: Diagnosis, out: Path) -> None:
     L += ["", f"NRMSE: {f['nrmse_definition']}.", ""]
     sm_ = f.get("holdout_nrmse_summary")
     if sm_ and sm_.get("reduction") is not None:
-        L += [f"**Held-out criterion**: mean NRMSE {sm_['mean_nrmse_before']:.4f} -> {sm_['mean_nrmse_after']:.4f}, "
-              f"reduction {100 * sm_['reduction']:.0f} % over {len(sm_['channels'])} channel(s) ({sm_['basis']}). "
+        L += [f"**Held-out criterion**: NRMSE reduction {100 * sm_['reduction']:.0f} % (geometric mean of the "
+              f"per-channel ratios) over {len(sm_['channels'])} channel(s) ({sm_['basis']}); their mean NRMSE "
+              f"{sm_['mean_nrmse_before']:.4f} -> {sm_['mean_nrmse_after']:.4f}. "
               f"Definition: {sm_['definition']}.", ""]
     L += ["## Rejected candidates", "", "| effect | reason |", "|---|---|"]
     L += [f"| {r['name']} | {r['reason']} |" for r in diag.rejected]

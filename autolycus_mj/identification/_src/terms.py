@@ -25,7 +25,7 @@ thrust, ... in every measured DOF) *inside the simulation-error fit*:
    the held-out veto): F-test with the per-block effective sample size at ``alpha`` x 9 / (candidates screened)
    (the library's Bonferroni share spread over the larger search), delta BIC > 10, its 95 % CI excluding 0, not
    at a bound, >= 20 % of the current excess misfit and >= 0.01 of the noise variance per residual removed, and
-   (with held-out recordings) the held-out free-run chi^2 improved by >= 2 %.
+   (with held-out recordings) the held-out prediction chi^2 improved by >= 2 %.
 
 Candidates: every feature of :data:`autolycus_mj.force_terms.FEATURES` in every DOF that is measured and (as the
 diagnosis calls it) has an unexplained residual.
@@ -228,12 +228,12 @@ def describe_terms(terms: Sequence[dict[str, Any]]) -> dict[str, str]:
 
 
 def _evaluate(model: _Model, cand: _Model, key: str, alpha: float, criteria: Criteria, veto: bool,
-              h0: float, h1: float) -> dict[str, Any]:
+              h0: Any, h1: Any) -> dict[str, Any]:
     """The effects' acceptance tests for one added term (``diagnose._stats``, corrected to k = 1 new parameter:
     _stats counts every free term of the candidate, including those accepted in earlier rounds)."""
     import scipy.stats
 
-    from .diagnose import _stats
+    from .diagnose import _stats, holdout_improvement, holdout_total
 
     st = _stats(model, cand, TERMS, criteria)
     k_all = max(int(st["k"]), 1)
@@ -245,8 +245,8 @@ def _evaluate(model: _Model, cand: _Model, key: str, alpha: float, criteria: Cri
     st["p_threshold"] = alpha
     st["significant"] = bool(st["p_value"] < alpha and st["delta_bic"] > criteria.min_delta_bic
                              and st["delta_chi2"] > 0)
-    st["holdout_chi2_before"], st["holdout_chi2_after"] = h0, h1
-    st["holdout_improvement"] = (1 - h1 / h0) if h0 > 0 and math.isfinite(h1) else -math.inf
+    st["holdout_chi2_before"], st["holdout_chi2_after"] = holdout_total(h0), holdout_total(h1)
+    st["holdout_improvement"] = holdout_improvement(h0, h1)
     est_all = summarize(cand.problem, cand.result)[0]
     e = est_all[f"{TERMS}.{key}"]
     st["coefficient"], st["ci"] = e.value, e.ci
@@ -266,7 +266,7 @@ def _evaluate(model: _Model, cand: _Model, key: str, alpha: float, criteria: Cri
         reason = (f"explains only {st['fraction_of_misfit_explained']:.0%} of the remaining misfit "
                   f"({st['delta_chi2_noise_units'] / st['n_residuals']:.4f} of the noise variance per residual)")
     elif not generalises:
-        reason = f"does not generalise (held-out free-run chi^2 {-100 * st['holdout_improvement']:+.0f} %)"
+        reason = f"does not generalise (held-out prediction chi^2 {-100 * st['holdout_improvement']:+.0f} %)"
     st["accepted"] = reason is None
     st["reason"] = reason
     return st
@@ -295,7 +295,7 @@ def propose_terms(
     residual is large, ranked the wrong terms first). Returns (proposed entries for
     diagnosis.json, notes on what was tried and why it failed).
     """
-    from .diagnose import _holdout_chi2, _stats
+    from .diagnose import _holdout_chi2, _stats, holdout_improvement, holdout_total
 
     tc = term_criteria or TermCriteria()
     say = log or (lambda _m: None)
@@ -413,8 +413,8 @@ def propose_terms(
         accepted = keep
     overall = _stats(current, model, TERMS, criteria)
     h = _holdout_chi2(ev, list(hold_idx), [current.coefficients_effects(), model.coefficients_effects()], windows)
-    overall["holdout_chi2_before"], overall["holdout_chi2_after"] = h
-    overall["holdout_improvement"] = (1 - h[1] / h[0]) if h[0] > 0 and math.isfinite(h[1]) else -math.inf
+    overall["holdout_chi2_before"], overall["holdout_chi2_after"] = holdout_total(h[0]), holdout_total(h[1])
+    overall["holdout_improvement"] = holdout_improvement(h[0], h[1])
     overall["chi2_per_sample_by_channel"] = _channel_chi2(current, model)
     overall["candidates_screened"] = len(keys)
     entries: list[dict[str, Any]] = []
