@@ -51,7 +51,7 @@ def _plant(folder: Path, tmp: Path) -> Path:
     src = tmp / "planted.c"
     src.write_text(_PLANT)
     folder.mkdir(parents=True, exist_ok=True)
-    target = folder / kernel._library_name(kernel.SOURCE.read_bytes(), cc)
+    target = folder / kernel._library_name(kernel._source(kernel.LAYOUT), cc)  # the generated source's name
     subprocess.run([cc, "-shared", "-fPIC", str(src), "-o", str(target)], check=True, capture_output=True)
     return target
 
