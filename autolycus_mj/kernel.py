@@ -3,7 +3,10 @@
 The parameter layout (the ``#define`` offsets of the shared, per-vehicle and effect-state blocks) is declared
 once, in Python (:data:`LAYOUT`: the hydrodynamic blocks here, one block per effect slot from the effect
 registry, :mod:`autolycus_mj.effects`), and generated into a header that is put in front of the C file at build
-time, together with the effects' C hook code (``afk_water``, ``afk_advance``). The header carries a hash of the
+time; the effects' C code (declared in their modules) is generated into the hook functions ``afk_water``,
+``afk_buoyancy``, ``afk_moment``, ``afk_thrust_map``, ``afk_advance`` at the C file's hook marker. The
+effect state (random processes: ``EffectArrays.state``) is advanced every physics step in C as in numpy
+(:func:`autolycus_mj.effects.advance_state`). The header carries a hash of the
 layout (``AFK_LAYOUT_HASH``); a library is only used if its hash equals :data:`LAYOUT`'s (checked at load, with
 the ABI number and the block sizes), so a library built for another layout, even one that only swaps two
 one-number slots, is refused.
@@ -13,7 +16,7 @@ The C file is a transcription of the numpy reference (:func:`hydrodynamics.gener
 full model costs about as much as a bare ``mj_step``. It is compiled with the system C compiler
 (``$CC``, else ``cc``, ``gcc`` or ``clang``; ``-O2 -ffp-contract=off``) into a cache folder
 (``$AUTOLYCUS_MJ_CACHE``, else ``$XDG_CACHE_HOME/autolycus_mj``, else ``~/.cache/autolycus_mj``), under a name
-keyed by a hash of the source, the flags and the platform; the build goes to a temporary file that is renamed
+keyed by a hash of the generated source, the flags and the platform; the build goes to a temporary file that is renamed
 into place, so parallel processes are safe. The library is only loaded from a folder owned by this user with
 mode 0700, if it is owned by this user, not writable by others, and its SHA-256 equals the one its build
 recorded beside it (``NAME.so.json``); otherwise it is rebuilt, in a fresh ``mkdtemp`` folder when the cache
