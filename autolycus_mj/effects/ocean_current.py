@@ -101,6 +101,9 @@ def gm_factors(tau: np.ndarray, sigma: np.ndarray, dt: float | None) -> tuple[np
 
 def _init(e: object, block: np.ndarray) -> None:
     sig, seed = e.oc_sigma, e.oc_seed  # type: ignore[attr-defined]
+    if not (sig > 0).any():  # no fluctuation anywhere: nothing to draw
+        block[:] = 0.0
+        return
     zero = np.zeros_like(seed)
     block[:, 0] = sig * normal(seed, zero, 0)
     block[:, 1] = sig * normal(seed, zero, 1)
