@@ -43,6 +43,7 @@ from .common import (
 from .fit import (
     HOLDOUT_HORIZON,
     START_WINDOW,
+    WEAK_START_PRIOR,
     holdout_predictions,
     init_defs,
     initial_states,
@@ -79,6 +80,8 @@ class Criteria:
     # recording? Off: that tail is an extrapolation (a descent's tail lies deeper than anything fitted), so a
     # worse free-run there is not evidence of a fit "to something else"; it is reported, not used to veto
     holdout_veto_on_time_split: bool = False
+    # candidate refits also re-estimate the measured start components (else held at the current model's)
+    refit_measured_starts: bool = True
     # re-estimate per-(recording, channel) weights from the current model's own misfit before each round
     # (maximum likelihood with unknown per-channel misfit variance); off by default: it down-weights exactly
     # the channels where a missing effect shows (with it on, current, linear damping and CG offset failed)
@@ -262,6 +265,16 @@ def _space(
             d = with_start(d, float(init_values[d.rec][INIT_STATE.index(d.key)]))
         defs.append(d)
     return ParamSpace(defs, coefs, Effects())
+
+
+def _candidate_free(sp: ParamSpace, crit: Criteria) -> np.ndarray | None:
+    """Which parameters a candidate's refit frees: all, or (``crit.refit_measured_starts`` False) all but the
+    measured start components, held at the current model's estimates (a measurement pins them to its noise
+    level whatever the model: they cost a simulation per recording each and move by a fraction of it)."""
+    if crit.refit_measured_starts:
+        return None
+    return np.array([not (d.kind == "init" and d.prior is not None and d.prior_sigma is not None
+                          and d.prior_sigma != WEAK_START_PRIOR.get(d.key)) for d in sp.defs])
 
 
 def _holdout_chi2(ev: Evaluator, idx: Sequence[int], models: Sequence[tuple[Coefficients, Effects]],
@@ -775,6 +788,7 @@ def diagnose(
         cur_coefs = base if not current.effects else current.coefficients_effects()[0]
         init_vals = initial_states(current.space, current.result.x, ev)
         tags = []
+        effect_start: list[int] = []  # per tag: which of the effect's starting points
         for name in candidates:
             if name in current.effects:
                 continue
@@ -786,12 +800,17 @@ def diagnose(
             if not sts:
                 untestable[name] = "no informative starting point (the recordings do not excite it)"
                 continue
-            for si, st in enumerate(sts):
-                sp = _space(coef_names, cur_coefs, base, {**cur_vals, **st.values}, ev, fit_idx, init_vals, z_max,
-                            None)
+            # every start from the prior coefficients and, while no effect is accepted, also from the current
+            # fit's: where the baseline has bent a coefficient to stand in for the missing physics (Xuu for a
+            # linear surge damping), the linearised screen from the prior ones is far off (measured: every
+            # candidate predicted 100x worse than the baseline, so none was refitted)
+            coef_starts = [cur_coefs] + ([current.coefficients_effects()[0]] if not current.effects else [])
+            for si, (ei, st, cs) in enumerate((ei, st, cs) for ei, st in enumerate(sts) for cs in coef_starts):
+                sp = _space(coef_names, cs, base, {**cur_vals, **st.values}, ev, fit_idx, init_vals, z_max, None)
                 pr_c = Problem(ev, sp, fit_idx)
                 pr_c.w = current.problem.w.copy()
                 tags.append((name, si, sp, pr_c))
+                effect_start.append(ei)
         if not tags:
             break
         # screening: predicted chi^2 of every candidate start, all in one batch
@@ -806,8 +825,11 @@ def diagnose(
         eff_gain = {n: eff_gain_start[v[1]] for n, v in pred_best.items()}
         # ranked and thresholded by the effective prediction (the acceptance test's own statistic)
         top_gain = max(eff_gain.values(), default=0.0)
+        # ... and material: an effect must remove min_chi2_per_sample of the noise variance per residual to be
+        # accepted; a linearised prediction below half of that is not worth a refit
+        min_raw = 0.5 * crit.min_chi2_per_sample * current.problem.n
         chosen = [n for n in sorted(eff_gain, key=lambda q: -eff_gain[q])
-                  if eff_gain[n] > crit.screen_chi2
+                  if eff_gain[n] > crit.screen_chi2 and gain[n] >= min_raw
                   and eff_gain[n] >= crit.screen_fraction * top_gain][: crit.max_full_fits]
         screened = {n: {"predicted_delta_chi2": gain[n], "predicted_delta_chi2_effective": eff_gain[n],
                         "fully_fitted": n in chosen} for n in gain}
@@ -821,13 +843,17 @@ def diagnose(
             # two signs of buoyancy_depth at a single depth, where the linear prediction is the same)
             ks = [pred_best[n][1]] + sorted(
                 (k for k, (nm, _, _, _) in enumerate(tags) if nm == n and k != pred_best[n][1]
+                 and effect_start[k] != effect_start[pred_best[n][1]]
                  and eff_gain_start[k] >= 0.5 * eff_gain[n]), key=lambda k: -eff_gain_start[k])[:1]
             for k in ks:
                 name, si, sp, pr = tags[k]
                 gens.append(levenberg_marquardt(pr, np.zeros(len(sp)), max_iter=max_iter, min_sensitivity=0.3,
+                                                free=_candidate_free(sp, crit),
                                                 tag=(name, si)))
                 fit_tags.append(tags[k])
         results = run_concurrently(ev, gens) if gens else []
+        log(f"round {rnd + 1}: refits " + ", ".join(f"{t[0]}#{t[1]} {r.n_iter} it. ({r.message})"
+                                                    for t, r in zip(fit_tags, results, strict=True)))
         tags = fit_tags
         best: dict[str, _Model] = {}
         for (name, _, sp, pr), res in zip(tags, results, strict=True):
@@ -881,7 +907,8 @@ def diagnose(
                             "parameters": {}, "ci": {}, "significant": [], "accept": False, "warnings": [],
                             "reason": (f"screened out: the linearised refit predicts an effective chi^2 "
                                        f"improvement of {eff_gain[n]:.1f} (raw {g:.1f}), too small to be "
-                                       f"significant (< {crit.screen_chi2:g}) or far below the best candidate's"
+                                       f"significant (< {crit.screen_chi2:g}) or material (raw < {min_raw:.0f}) "
+                                       f"or far below the best candidate's"
                                        if eff_gain[n] > 0 else
                                        f"screened out: the linearised refit predicts no improvement (the "
                                        f"effective chi^2 would change by {-eff_gain[n]:+.1f}, raw {-g:+.1f})")}
