@@ -4,7 +4,8 @@
  * Simulator.forces). No Python API and no MuJoCo headers: autolycus_mj/kernel.py compiles this file with the
  * system C compiler and loads it with ctypes.
  *
- * Per vehicle, from the free-joint state (qpos 7, qvel 6, MuJoCo z-up frames) and the acting thrust (4):
+ * Per vehicle, from the free-joint state (qpos 7, qvel 6, MuJoCo z-up frames) and the acting thrust (S_NTHR
+ * thrusters, the vehicle file's list; T = S_TM, 6 x AFK_MAX_THRUSTERS row-major, columns past S_NTHR unused):
  *   R      SNAME body-to-earth rotation from the quaternion (w, x, -y, -z)
  *   nu     SNAME body velocity; nu_r = nu - R^T v_water (v_water: the effects' afk_water hooks)
  *   tau    = T thrust + damping(nu_r) + restoring(R, depth) - C_A(nu_r) nu_r - C_RB(nu) nu - M_A a_c
@@ -32,7 +33,7 @@
 #include <stddef.h>
 #include <stdint.h>
 
-#define AFK_ABI 9
+#define AFK_ABI 10
 #define AFK_ESTRIDE (AFK_NSTATE > 0 ? AFK_NSTATE : 1) /* state values per vehicle in memory */
 
 int afk_abi(void) { return AFK_ABI; }
@@ -143,8 +144,12 @@ static void vehicle_forces(const double *S, const double *P, const double *E, co
     /* thrust */
     double tt[6];
     const double *tm = S + S_TM;
-    for (int i = 0; i < 6; i++)
-        tt[i] = tm[4 * i] * th[0] + tm[4 * i + 1] * th[1] + tm[4 * i + 2] * th[2] + tm[4 * i + 3] * th[3];
+    const int nt = (int)S[S_NTHR];
+    for (int i = 0; i < 6; i++) {
+        double s = 0.0; /* 0 + a = a exactly: the same sums, in the same order, as the four-term expression */
+        for (int j = 0; j < nt; j++) s += tm[AFK_MAX_THRUSTERS * i + j] * th[j];
+        tt[i] = s;
+    }
 
     /* damping (coefficients <= 0) */
     double dmp[6];
@@ -221,17 +226,18 @@ static void vehicle_forces(const double *S, const double *P, const double *E, co
  * The fluid forces of n vehicles as free-joint generalized forces.
  * params: [shared | n x per-vehicle], nparams = AFK_NSHARED + n AFK_NPER (checked: returns -1 if not);
  * state: n x AFK_NSTATE effect state (read only here; n x 1 when AFK_NSTATE is 0).
- * qpos (n x 7), qvel (n x 6), thrust (n x 4) acting thrust; out: qfrc (n x 6), nudot (n x 6),
+ * qpos (n x 7), qvel (n x 6), thrust (n x S_NTHR) acting thrust; out: qfrc (n x 6), nudot (n x 6),
  * tau (n x 6, SNAME tau_other; may be NULL). Returns 0.
  */
 int afk_fluid_qfrc(int n, const double *qpos, const double *qvel, const double *thrust, const double *params,
                    int nparams, const double *state, double *qfrc, double *nudot, double *tau) {
     if (nparams != AFK_NSHARED + n * AFK_NPER) return -1;
     const double *S = params, *P = params + AFK_NSHARED;
+    const size_t nt = (size_t)S[S_NTHR];
     for (int k = 0; k < n; k++)
         vehicle_forces(S, P + (size_t)k * AFK_NPER, state + (size_t)k * AFK_ESTRIDE, qpos + 7 * (size_t)k,
                        qvel + 6 * (size_t)k,
-                       thrust + 4 * (size_t)k, qfrc + 6 * (size_t)k, nudot + 6 * (size_t)k,
+                       thrust + nt * (size_t)k, qfrc + 6 * (size_t)k, nudot + 6 * (size_t)k,
                        tau ? tau + 6 * (size_t)k : NULL);
     return 0;
 }
@@ -300,8 +306,8 @@ typedef struct {
     const double *qvel;         /* d->qvel */
     double *qfrc_applied;       /* d->qfrc_applied */
     const double *params;       /* [shared | per vehicle] */
-    const double *command;      /* n x 4 */
-    double *thrust;             /* n x 4, in/out */
+    const double *command;      /* n x S_NTHR */
+    double *thrust;             /* n x S_NTHR, in/out */
     double *nudot;              /* n x 6, out */
     double *state;              /* n x AFK_NSTATE effect state, in/out (advanced every physics step) */
     void *const *const *guards; /* addresses of global callback pointers that must be NULL or ... */
@@ -321,11 +327,12 @@ static void advance_state(afk_ctx *c) {
 static void update_thrust(afk_ctx *c) {
     if (c->thrust_mode == AFK_THRUST_GIVEN) return;
     const double *P = c->params + AFK_NSHARED;
+    const int nt = (int)c->params[S_NTHR];
     for (int k = 0; k < c->n; k++) {
         const double *pk = P + (size_t)k * AFK_NPER;
-        const double *cmd = c->command + 4 * (size_t)k;
-        double *th = c->thrust + 4 * (size_t)k;
-        for (int j = 0; j < 4; j++) {
+        const double *cmd = c->command + (size_t)nt * (size_t)k;
+        double *th = c->thrust + (size_t)nt * (size_t)k;
+        for (int j = 0; j < nt; j++) {
             const double t = afk_thrust_map(pk, j, cmd[j]); /* the effects' static map (gain, reverse loss) */
             th[j] = c->thrust_mode == AFK_THRUST_LAG ? th[j] + pk[P_ALPHA] * (t - th[j]) : t;
         }
@@ -346,6 +353,7 @@ int afk_run(afk_ctx *c, int nsteps, int stepping) {
     c->steps = 0;
     if (c->nparams != AFK_NSHARED + c->n * AFK_NPER) return -1;
     const double *S = c->params, *P = c->params + AFK_NSHARED;
+    const size_t nt = (size_t)S[S_NTHR];
     if (!stepping) {
         update_thrust(c);
         advance_state(c);
@@ -361,7 +369,7 @@ int afk_run(afk_ctx *c, int nsteps, int stepping) {
         advance_state(c);
         for (int k = 0; k < c->n; k++)
             vehicle_forces(S, P + (size_t)k * AFK_NPER, c->state + (size_t)k * AFK_ESTRIDE, c->qpos + 7 * (size_t)k, c->qvel + 6 * (size_t)k,
-                           c->thrust + 4 * (size_t)k, c->qfrc_applied + 6 * (size_t)k, c->nudot + 6 * (size_t)k,
+                           c->thrust + nt * (size_t)k, c->qfrc_applied + 6 * (size_t)k, c->nudot + 6 * (size_t)k,
                            NULL);
         c->step(c->m, c->d);
         c->steps = s + 1;

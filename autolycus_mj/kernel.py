@@ -56,6 +56,7 @@ from . import force_terms
 from .atomic import sha256_file
 from .effects import NSTATE, REGISTRY, STATE_SLOTS
 from .hydrodynamics import HydroParams
+from .vehicle import MAX_THRUSTERS
 
 __all__ = [
     "LAYOUT",
@@ -77,7 +78,9 @@ __all__ = [
     "unavailable_reason",
 ]
 
-ABI = 9
+ABI = 10
+# The thrust matrix block S_TM is 6 x vehicle.MAX_THRUSTERS (row-major, unused columns 0) and S_NTHR says how many
+# thrusters are used (the vehicle file's thruster list: vehicle.Vehicle.thrust_matrix).
 THRUST_GIVEN, THRUST_MAP, THRUST_LAG = 0, 1, 2
 
 
@@ -125,7 +128,8 @@ class Layout:
             lines.append(f"/* {sec} block */")
             lines += [f"#define {b[0]} {self.offsets[b[0]]} /* {b[1]} */" for b in blocks]
         lines += [f"#define AFK_NSHARED {self.nshared}", f"#define AFK_NPER {self.nper}",
-                  f"#define AFK_NSTATE {self.nstate}", f"#define AFK_NSLOTS {force_terms.MAX_SLOTS}"]
+                  f"#define AFK_NSTATE {self.nstate}", f"#define AFK_NSLOTS {force_terms.MAX_SLOTS}",
+                  f"#define AFK_MAX_THRUSTERS {MAX_THRUSTERS}"]
         return "\n".join(lines) + "\n"
 
     @staticmethod
@@ -161,13 +165,21 @@ class Layout:
         return "\n".join(lines) + "\n"
 
 
+def _padded_thrust_matrix(p: HydroParams) -> np.ndarray:
+    tm = np.asarray(p.thrust_matrix, dtype=float)
+    out = np.zeros((6, MAX_THRUSTERS))
+    out[:, : tm.shape[1]] = tm
+    return out.reshape(6 * MAX_THRUSTERS)
+
+
 def _shared_blocks() -> list[tuple[str, int, Any]]:
     return [
         ("S_MASS", 1, lambda p: [p.rigid.mass]),
         ("S_RG", 3, lambda p: np.asarray(p.rigid.r_g, dtype=float).reshape(3)),
         ("S_INERTIA", 9, lambda p: np.asarray(p.rigid.inertia, dtype=float).reshape(9)),  # row-major, origin
         ("S_RB", 3, lambda p: np.asarray(p.r_b, dtype=float).reshape(3)),
-        ("S_TM", 24, lambda p: np.asarray(p.thrust_matrix, dtype=float).reshape(24)),  # 6x4 row-major
+        ("S_NTHR", 1, lambda p: [np.shape(p.thrust_matrix)[1]]),  # thrusters in use (<= MAX_THRUSTERS)
+        ("S_TM", 6 * MAX_THRUSTERS, _padded_thrust_matrix),  # 6 x MAX_THRUSTERS row-major, unused columns 0
         ("S_WEIGHT", 1, lambda p: [p.weight]),
     ]
 
@@ -189,6 +201,8 @@ def _per_blocks() -> list[tuple[str, int, Any]]:
     return blocks
 
 
+# thrusters the per-thruster effect slots hold (thrust_gain's P_GAIN): the C static map indexes them by thruster
+PER_THRUSTER_SLOTS = next(sl.size for e in REGISTRY.values() for sl in e.slots if sl.macro == "P_GAIN")
 LAYOUT = Layout(_shared_blocks(), _per_blocks(), [(m, size) for m, _, size in STATE_SLOTS])
 NSHARED = LAYOUT.nshared
 NPER = LAYOUT.nper
@@ -611,8 +625,12 @@ def pack(params: HydroParams, dt: float | None = None, layout: Layout | None = N
     layout = LAYOUT if layout is None else layout
     n = params.n
     tm = np.asarray(params.thrust_matrix, dtype=float)
-    if tm.shape != (6, 4):
-        raise ValueError(f"the kernel needs a (6, 4) thrust matrix, got {tm.shape}")
+    if tm.ndim != 2 or tm.shape[0] != 6 or not 1 <= tm.shape[1] <= MAX_THRUSTERS:
+        raise ValueError(f"the kernel needs a (6, n_thrusters) thrust matrix with 1 <= n_thrusters <= "
+                         f"{MAX_THRUSTERS}, got {tm.shape}")
+    if tm.shape[1] != PER_THRUSTER_SLOTS:
+        raise ValueError(f"the kernel's per-thruster effect slots (thrust_gain P_GAIN) hold {PER_THRUSTER_SLOTS} "
+                         f"thrusters, the thrust matrix has {tm.shape[1]}: use the numpy backend")
     shared = np.concatenate([np.asarray(v(params), dtype=float).reshape(size) for _, size, v in layout.shared])
     parts = []
     for macro, size, v in layout.per:
@@ -639,7 +657,7 @@ def fluid_qfrc(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The fluid forces of n vehicles: (qfrc (n, 6), nu_dot (n, 6), tau_other (n, 6)).
 
-    qpos (n, 7) and qvel (n, 6) are free-joint states, thrust (n, 4) the acting thrust, packed from
+    qpos (n, 7) and qvel (n, 6) are free-joint states, thrust (n, n_thrusters) the acting thrust, packed from
     :func:`pack`, state (n, NSTATE) the effect state (``EffectArrays.state``; default zeros); same results as
     ``Simulator.forces()`` with the numpy reference (convenience wrapper: it allocates; the simulator calls the C
     function on pre-allocated buffers).
@@ -650,7 +668,7 @@ def fluid_qfrc(
         raise ValueError(f"packed parameters have {packed.size} values, not {NSHARED} + n {NPER}")
     qpos = _as_c(qpos, (n, 7), "qpos")
     qvel = _as_c(qvel, (n, 6), "qvel")
-    thrust = _as_c(thrust, (n, 4), "thrust")
+    thrust = _as_c(thrust, (n, int(packed[LAYOUT.offsets["S_NTHR"]])), "thrust")
     if NSTATE and state is not None:
         st = _as_c(state, (n, NSTATE), "effect state")
     else:
@@ -679,15 +697,16 @@ def check(qpos: np.ndarray, qvel: np.ndarray, limit: float) -> int:
 class Runner:
     """Pre-bound kernel calls for one MjModel/MjData pair (pointers computed once; MjData arrays do not move).
 
-    ``command``, ``thrust`` and ``nudot`` are this object's own (n, 4), (n, 4), (n, 6) buffers; ``params`` is
-    replaced with :meth:`set_params`.
+    ``command``, ``thrust`` and ``nudot`` are this object's own (n, n_thrusters), (n, n_thrusters), (n, 6)
+    buffers; ``params`` is replaced with :meth:`set_params` (packed for the same number of thrusters).
     """
 
-    def __init__(self, model: mujoco.MjModel, data: mujoco.MjData, n: int, limit: float) -> None:
+    def __init__(self, model: mujoco.MjModel, data: mujoco.MjData, n: int, limit: float,
+                 n_thrusters: int = 4) -> None:
         self._lib = _library()
-        self.model, self.data, self.n = model, data, n
-        self.command = np.zeros((n, 4))
-        self.thrust = np.zeros((n, 4))
+        self.model, self.data, self.n, self.n_thrusters = model, data, n, int(n_thrusters)
+        self.command = np.zeros((n, self.n_thrusters))
+        self.thrust = np.zeros((n, self.n_thrusters))
         self.nudot = np.zeros((n, 6))
         self.params = np.zeros(NSHARED + n * NPER)
         self.state_buffer = np.zeros((n, max(NSTATE, 1)))
@@ -715,6 +734,7 @@ class Runner:
         self._run = self.run_raw = self._lib.afk_run  # afk_run(ctx_addr, nsteps, stepping)
         self._check = self._lib.afk_check
         self._state = self._lib.afk_state
+        self.params[LAYOUT.offsets["S_NTHR"]] = self.n_thrusters
         self.set_params(self.params, THRUST_GIVEN)
 
     def set_params(self, packed: np.ndarray, thrust_mode: int, state: np.ndarray | None = None) -> None:
@@ -723,6 +743,9 @@ class Runner:
         packed = np.ascontiguousarray(packed, dtype=np.float64)
         if packed.size != NSHARED + self.n * NPER:
             raise ValueError(f"packed parameters for {(packed.size - NSHARED) / NPER} vehicles, not {self.n}")
+        if int(packed[LAYOUT.offsets["S_NTHR"]]) != self.n_thrusters:
+            raise ValueError(f"packed parameters for {packed[LAYOUT.offsets['S_NTHR']]:g} thrusters, this runner's "
+                             f"buffers hold {self.n_thrusters}")
         if state is not None and NSTATE:
             if state.shape != (self.n, NSTATE) or state.dtype != np.float64 or not state.flags.c_contiguous:
                 raise ValueError(f"effect state must be a C-contiguous float64 ({self.n}, {NSTATE}) array, got "

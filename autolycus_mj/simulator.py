@@ -129,8 +129,17 @@ class Simulator:
             raise ValueError(f"backend must be 'auto', 'c' or 'numpy', got {backend!r}")
         if backend == "c" and not kernel.available():
             raise RuntimeError(f"backend 'c': the compiled fluid kernel is unavailable ({kernel.unavailable_reason})")
-        self.backend = "c" if backend == "c" or (backend == "auto" and kernel.available()) else "numpy"
         self.vehicle = vehicle if vehicle is not None else load_vehicle()
+        # The thrust matrix and the kernel take any thruster list (vehicle.MAX_THRUSTERS at most), but the effect
+        # registry's per-thruster effect (thrust_gain: gain_port .. gain_aft, kernel slot P_GAIN) holds
+        # kernel.PER_THRUSTER_SLOTS thrusters: refuse other vehicles here rather than fail inside the thrust chain.
+        if len(self.vehicle.thrusters) != kernel.PER_THRUSTER_SLOTS:
+            raise ValueError(
+                f"vehicle {self.vehicle.name} ({self.vehicle.path}) has {len(self.vehicle.thrusters)} thrusters "
+                f"{list(self.vehicle.thruster_names)}; the effect registry's per-thruster effects (thrust_gain) "
+                f"declare {kernel.PER_THRUSTER_SLOTS}: simulating other thruster counts is not supported yet"
+            )
+        self.backend = "c" if backend == "c" or (backend == "auto" and kernel.available()) else "numpy"
         self.model = build_model(n, model_path, visuals=visuals, sensors=visuals)
         if dt is not None:
             if not 0 < dt <= 0.05:
@@ -148,7 +157,8 @@ class Simulator:
             raise ValueError("model must hold exactly one free joint per vehicle")
         self.rigid = rigid_body(self.model, bodies[0])
         # the compiled kernel, bound once to this MjData (None: numpy backend)
-        self._runner = kernel.Runner(self.model, self.data, n, _RUNAWAY_SPEED) if self.backend == "c" else None
+        self._runner = kernel.Runner(self.model, self.data, n, _RUNAWAY_SPEED,
+                                     len(self.vehicle.thrusters)) if self.backend == "c" else None
         self._coefficients: Coefficients | Sequence[Coefficients] = self.vehicle.coefficients("final")
         self._effects: Effects | Sequence[Effects] = Effects()
         self._ballast: np.ndarray = _per_vehicle(self.vehicle.ballast, n, "ballast")
@@ -206,7 +216,7 @@ class Simulator:
                 f"MJCF gravity {self.model.opt.gravity} does not match the vehicle file's g = {self.vehicle.g}"
             )
         if old is None or old.effects.delay.tolist() != eff.delay.tolist():
-            self.thruster_state = ThrusterState.initial(eff, self.n, self.dt)
+            self.thruster_state = ThrusterState.initial(eff, self.n, self.dt, len(self.vehicle.thrusters))
         if self._runner is not None:
             # dead time: the numpy thruster model runs every step and hands the kernel the acting thrust;
             # otherwise the kernel applies the static map (and the first-order lag) itself
@@ -273,7 +283,7 @@ class Simulator:
         self._effects = e_list
         if not np.array_equal(old_delay, p.effects.delay):
             thrust = self.thruster_state.thrust.copy()
-            self.thruster_state = ThrusterState.initial(p.effects, self.n, self.dt)
+            self.thruster_state = ThrusterState.initial(p.effects, self.n, self.dt, len(self.vehicle.thrusters))
             self.thruster_state.thrust[:] = thrust
         if self._runner is not None:
             eff = p.effects
@@ -338,7 +348,8 @@ class Simulator:
         self.data.qpos[:] = qpos.ravel()
         self.data.qvel[:] = qvel.ravel()
         mujoco.mj_forward(self.model, self.data)
-        self.thruster_state = ThrusterState.initial(self.params.effects, self.n, self.dt)
+        self.thruster_state = ThrusterState.initial(self.params.effects, self.n, self.dt,
+                                                     len(self.vehicle.thrusters))
         reset_state(self.params.effects)
         self.thrust = np.zeros_like(self.command)
         self.nu_dot = np.zeros((self.n, 6))
@@ -352,7 +363,7 @@ class Simulator:
         return eta, nu
 
     def set_command(self, thrust: np.ndarray | Sequence[float]) -> None:
-        """Commanded thrust in N, (4,) or (n, 4) in the order port, stbd, fore, aft."""
+        """Commanded thrust in N, (n_thrusters,) or (n, n_thrusters) in the vehicle file's thruster order."""
         cmd = np.asarray(thrust, dtype=float)
         cmd = np.broadcast_to(cmd, self.command.shape)
         if (np.abs(cmd) <= self._cmd_limit).all():  # one pass: False for NaN too
@@ -397,7 +408,8 @@ class Simulator:
         if runner.data is not self.data or runner.model is not self.model:  # replaced: bind the kernel anew
             self._no_autoreset()
             self._wdata, self._wnumber = self.data, self.data.warning.number
-            self._runner = runner = kernel.Runner(self.model, self.data, self.n, _RUNAWAY_SPEED)
+            self._runner = runner = kernel.Runner(self.model, self.data, self.n, _RUNAWAY_SPEED,
+                                                       len(self.vehicle.thrusters))
             self._native_ready = False
             self._opt = self.model.opt
             self.set_parameters()

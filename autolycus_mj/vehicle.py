@@ -11,6 +11,7 @@ numbers.
 from __future__ import annotations
 
 import dataclasses
+import re
 import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -24,6 +25,8 @@ __all__ = [
     "COEFFICIENT_UNITS",
     "Coefficients",
     "Thruster",
+    "MAX_THRUSTERS",
+    "THRUSTER_NAMES",
     "Vehicle",
     "VehicleFileError",
     "default_vehicle_path",
@@ -31,7 +34,8 @@ __all__ = [
     "read_vehicle_toml",
 ]
 
-THRUSTER_NAMES: tuple[str, ...] = ("port", "stbd", "fore", "aft")
+MAX_THRUSTERS = 8  # thrusters a vehicle may have (the compiled kernel's thrust-matrix block holds this many)
+THRUSTER_NAME = re.compile(r"[A-Za-z][A-Za-z0-9_]{0,31}")  # a thruster's name: recording column T_<name>
 
 # Units of every hydrodynamic coefficient (SNAME, SI). Added mass: kg, kg m, kg m^2. Quadratic damping:
 # force = X u|u| -> kg/m; moment = K p|p| -> kg m^2/rad^2; cross terms Mww w|w|, Nvv v|v| -> kg.
@@ -233,7 +237,12 @@ class Vehicle:
         return lim[:, 0].copy(), lim[:, 1].copy()
 
     def thrust_matrix(self) -> np.ndarray:
-        """B (6 x n_thrusters): body wrench about the origin per newton of each thruster (eq. 3.26)."""
+        """B (6 x n_thrusters): body wrench about the origin per newton of each thruster (eq. 3.26).
+
+        The one place the thrust configuration matrix is computed: column j = [d_j; r_j x d_j] from the
+        vehicle file's thruster list (position r_j, unit direction d_j, SNAME body axes, file order). The
+        simulator's numpy forces and the compiled kernel (as data, ``kernel.pack``) both use this matrix.
+        """
         cols = []
         for t in self.thrusters:
             d = np.asarray(t.direction, float)
@@ -270,6 +279,45 @@ def _quantity(path: Path, key: str, raw: Any, unit: str, *, shape: int | None = 
     if arr is None or arr.shape != (shape,) or not np.all(np.isfinite(arr)):
         raise VehicleFileError(f"{path}: {key} value {value!r} must be a list of {shape} finite numbers")
     return tuple(float(x) for x in arr)
+
+
+def thruster_entries(path: Path, doc: Mapping[str, Any]) -> list[tuple[str, str, Mapping[str, Any]]]:
+    """The vehicle file's thrusters in file order as (key prefix for messages, name, table).
+
+    Two spellings: a list ``[[thrusters]]`` of tables each with a ``name`` (key prefix ``thrusters[i]``), or one
+    table per thruster ``[thrusters.NAME]`` (TOML keeps their order; key prefix ``thrusters.NAME``). Names must be
+    unique and match :data:`THRUSTER_NAME` (they become recording columns ``T_<name>``); 1 to
+    :data:`MAX_THRUSTERS` thrusters.
+    """
+    raw = doc.get("thrusters")
+    entries: list[tuple[str, str, Mapping[str, Any]]] = []
+    if isinstance(raw, list):
+        for i, t in enumerate(raw):
+            where = f"thrusters[{i}]"
+            if not isinstance(t, Mapping):
+                raise VehicleFileError(f"{path}: {where} must be a table, got {t!r}")
+            if "name" not in t:
+                raise VehicleFileError(f"{path}: {where} is missing its 'name'")
+            entries.append((where, t["name"], {k: v for k, v in t.items() if k != "name"}))
+    elif isinstance(raw, Mapping):
+        entries = [(f"thrusters.{name}", name, t) for name, t in raw.items()]
+    else:
+        raise VehicleFileError(
+            f"{path}: thrusters must be a list [[thrusters]] or tables [thrusters.NAME], got {raw!r}"
+        )
+    if not 1 <= len(entries) <= MAX_THRUSTERS:
+        raise VehicleFileError(f"{path}: thrusters: {len(entries)} thrusters, expected 1 to {MAX_THRUSTERS}")
+    seen: set[str] = set()
+    for where, name, _ in entries:
+        if not isinstance(name, str) or not THRUSTER_NAME.fullmatch(name):
+            raise VehicleFileError(
+                f"{path}: {where}.name = {name!r} must be a letter then letters, digits or '_' (at most 32): it "
+                f"names the recording column T_<name>"
+            )
+        if name in seen:
+            raise VehicleFileError(f"{path}: {where}.name = {name!r}: thruster names must be unique")
+        seen.add(name)
+    return entries
 
 
 def _check_keys(path: Path, where: str, table: Mapping[str, Any], required: set[str], optional: set[str]) -> None:
@@ -424,36 +472,31 @@ def load_vehicle(path: str | Path | None = None) -> Vehicle:
     for k, v in (("cb_y", cb_y), ("cb_z", cb_z)):
         _in_range(path, f"mass.{k}", abs(v), 0.0, 0.5 * length, "m", f"|{k}| within half the length {length:g} m")
 
-    thr = doc["thrusters"]
-    _check_keys(path, "thrusters", thr, set(THRUSTER_NAMES), set())
     thrusters = []
-    for name in THRUSTER_NAMES:
-        t = thr[name]
-        _check_keys(
-            path, f"thrusters.{name}", t, {"position", "direction", "max_thrust"}, {"forward_thrust", "reverse_thrust"}
-        )
-        pos = _quantity(path, f"thrusters.{name}.position", t["position"], "m", shape=3)
+    for where, name, t in thruster_entries(path, doc):
+        _check_keys(path, where, t, {"position", "direction", "max_thrust"}, {"forward_thrust", "reverse_thrust"})
+        pos = _quantity(path, f"{where}.position", t["position"], "m", shape=3)
         if max(abs(x) for x in pos) > 0.75 * length:
             raise VehicleFileError(
-                f"{path}: thrusters.{name}.position {list(pos)} m is outside the vehicle (length {length:g} m); "
+                f"{path}: {where}.position {list(pos)} m is outside the vehicle (length {length:g} m); "
                 f"positions are in metres"
             )
         raw_d = t["direction"]
         ok = isinstance(raw_d, list) and all(isinstance(x, int | float) and not isinstance(x, bool) for x in raw_d)
         d = np.asarray(raw_d, dtype=float) if ok else np.zeros(0)
         if d.shape != (3,) or not np.isclose(np.linalg.norm(d), 1.0, atol=1e-6):
-            raise VehicleFileError(f"{path}: thrusters.{name}.direction {t['direction']!r} must be a unit 3-vector")
-        tmax = _quantity(path, f"thrusters.{name}.max_thrust", t["max_thrust"], "N")
+            raise VehicleFileError(f"{path}: {where}.direction {t['direction']!r} must be a unit 3-vector")
+        tmax = _quantity(path, f"{where}.max_thrust", t["max_thrust"], "N")
         if tmax <= 0:
-            raise VehicleFileError(f"{path}: thrusters.{name}.max_thrust = {tmax} must be positive")
-        _in_range(path, f"thrusters.{name}.max_thrust", tmax, *MAX_THRUST_RANGE, "N")
+            raise VehicleFileError(f"{path}: {where}.max_thrust = {tmax} must be positive")
+        _in_range(path, f"{where}.max_thrust", tmax, *MAX_THRUST_RANGE, "N")
         measured: dict[str, float] = {}
         for key in ("forward_thrust", "reverse_thrust"):
             if key in t:
-                v = _quantity(path, f"thrusters.{name}.{key}", t[key], "N")
+                v = _quantity(path, f"{where}.{key}", t[key], "N")
                 if not 0 < v <= tmax:
                     raise VehicleFileError(
-                        f"{path}: thrusters.{name}.{key} = {v} N must be positive (a magnitude) and at most "
+                        f"{path}: {where}.{key} = {v} N must be positive (a magnitude) and at most "
                         f"max_thrust = {tmax} N (the limit commands are checked against)"
                     )
                 measured[key] = v
@@ -484,3 +527,16 @@ def load_vehicle(path: str | Path | None = None) -> Vehicle:
         coefficient_sets=sets,
         sources=sources,
     )
+
+
+def _default_thruster_names() -> tuple[str, ...]:
+    try:
+        path = default_vehicle_path()
+        return tuple(name for _, name, _ in thruster_entries(path, read_vehicle_toml(path)))
+    except VehicleFileError:  # a broken packaged file: load_vehicle() says why when it is used
+        return ()
+
+
+# The default vehicle's (Autolycus's) thruster names in file order, read from its vehicle file (a vehicle's own
+# names are ``Vehicle.thruster_names``).
+THRUSTER_NAMES: tuple[str, ...] = _default_thruster_names()

@@ -1,0 +1,127 @@
+"""A vehicle's thrusters are a list in its vehicle file: the thrust matrix, the kernel's data and the names the rest
+of the code uses derive from it (issue #13 item 3)."""
+
+from __future__ import annotations
+
+import shutil
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from autolycus_mj import Simulator, VehicleFileError, kernel, load_vehicle
+from autolycus_mj.vehicle import MAX_THRUSTERS, THRUSTER_NAMES, default_vehicle_path
+
+# The Autolycus thrust configuration matrix as it was written by hand before the thruster list (eq. 3.26 with the
+# autosc.m positions: port/stbd at (-0.600, -+0.200, -0.002) m pushing +x, fore at x = +0.327 m and aft at
+# x = -0.510 m pushing +z (down)).
+OLD_MATRIX = np.array([
+    [1.0, 1.0, 0.0, 0.0],
+    [0.0, 0.0, 0.0, 0.0],
+    [0.0, 0.0, 1.0, 1.0],
+    [0.0, 0.0, 0.0, 0.0],
+    [-0.002, -0.002, -0.327, 0.510],
+    [0.200, -0.200, 0.0, 0.0],
+])
+
+
+def _toml_value(v: object) -> str:
+    if isinstance(v, dict):
+        return "{ " + ", ".join(f"{k} = {_toml_value(x)}" for k, x in v.items()) + " }"
+    if isinstance(v, list):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    return repr(v)
+
+
+def _as_list_file(tmp_path: Path, edit=None) -> Path:
+    """The packaged vehicle file with its [thrusters.NAME] tables rewritten as a [[thrusters]] list; ``edit``
+    may change the list of thruster dicts (name first) before it is written."""
+    src = default_vehicle_path()
+    shutil.copy(src.parent / "autolycus-components.csv", tmp_path / "autolycus-components.csv")
+    text = src.read_text()
+    thrusters = [{"name": k, **v} for k, v in tomllib.loads(text)["thrusters"].items()]
+    if edit is not None:
+        thrusters = edit(thrusters)
+    start = text.index("[thrusters.")
+    end = text.index("[coefficients.")
+    end = text.rindex("\n#", start, end) if "\n#" in text[start:end] else end  # keep the comment above coefficients
+    body = "".join("[[thrusters]]\n" + "".join(f"{k} = {_toml_value(v)}\n" for k, v in t.items())
+                   for t in thrusters)
+    path = tmp_path / "vehicle.toml"
+    path.write_text(text[:start] + body + text[end:])
+    return path
+
+
+def test_thrust_matrix_from_the_list_equals_the_old_fixed_matrix():
+    v = load_vehicle()
+    assert v.thruster_names == THRUSTER_NAMES == ("port", "stbd", "fore", "aft")
+    np.testing.assert_allclose(v.thrust_matrix(), OLD_MATRIX, rtol=0, atol=1e-15)
+
+
+def test_list_spelling_loads_the_same_vehicle(tmp_path):
+    a, b = load_vehicle(), load_vehicle(_as_list_file(tmp_path))
+    assert b.thrusters == a.thrusters
+    assert b.sources["thrusters.port.reverse_thrust"] == a.sources["thrusters.port.reverse_thrust"]
+    np.testing.assert_array_equal(b.thrust_matrix(), a.thrust_matrix())
+
+
+def test_kernel_receives_the_matrix_as_data():
+    sim = Simulator(backend="numpy")
+    packed = kernel.pack(sim.params, sim.dt)
+    s = kernel.LAYOUT.offsets
+    assert packed[s["S_NTHR"]] == 4
+    tm = packed[s["S_TM"]: s["S_TM"] + 6 * MAX_THRUSTERS].reshape(6, MAX_THRUSTERS)
+    np.testing.assert_array_equal(tm[:, :4], sim.vehicle.thrust_matrix())
+    assert not tm[:, 4:].any()
+
+
+def _fifth(thrusters: list[dict]) -> list[dict]:
+    extra = dict(thrusters[2], name="lateral", direction=[0.0, 1.0, 0.0],
+                 position={"value": [0.1, 0.0, 0.0], "unit": "m", "source": "a test thruster"})
+    return [*thrusters, extra]
+
+
+def test_fifth_thruster_gives_a_6x5_matrix(tmp_path):
+    v = load_vehicle(_as_list_file(tmp_path, _fifth))
+    assert v.thruster_names == ("port", "stbd", "fore", "aft", "lateral")
+    tm = v.thrust_matrix()
+    assert tm.shape == (6, 5)
+    np.testing.assert_array_equal(tm[:, :4], OLD_MATRIX)
+    np.testing.assert_allclose(tm[:, 4], [0, 1, 0, 0, 0, 0.1], atol=1e-15)  # sway force, yaw moment x * Fy
+    assert v.thrust_limits("measured")[0].shape == (5,)
+    # not reached: the effect registry's per-thruster effect (thrust_gain) declares four thrusters by name, so the
+    # simulator refuses the vehicle with a message instead of failing inside the thrust chain
+    with pytest.raises(ValueError, match=r"has 5 thrusters .*'lateral'.*thrust_gain.* declare 4"):
+        Simulator(vehicle=v, backend="numpy")
+
+
+@pytest.mark.parametrize(
+    ("edit", "key", "words"),
+    [
+        (lambda ts: [{k: x for k, x in t.items() if k != "name"} if i == 1 else t for i, t in enumerate(ts)],
+         "thrusters[1]", "missing its 'name'"),
+        (lambda ts: [dict(t, name="port") if i == 3 else t for i, t in enumerate(ts)], "thrusters[3].name",
+         "unique"),
+        (lambda ts: [dict(t, name="T port") if i == 0 else t for i, t in enumerate(ts)], "thrusters[0].name",
+         "T_<name>"),
+        (lambda ts: [dict(t, direction=[1.0, 1.0, 0.0]) if i == 2 else t for i, t in enumerate(ts)],
+         "thrusters[2].direction", "unit 3-vector"),
+        (lambda ts: [dict(t, position={"value": [1.0, 0.0], "unit": "m", "source": "x"}) if i == 1 else t
+                     for i, t in enumerate(ts)], "thrusters[1].position", "list of 3"),
+        (lambda ts: [{k: x for k, x in t.items() if k != "max_thrust"} if i == 0 else t for i, t in enumerate(ts)],
+         "thrusters[0]", "missing key(s) ['max_thrust']"),
+        (lambda ts: [dict(t, rpm=3) if i == 0 else t for i, t in enumerate(ts)], "thrusters[0]", "unknown key"),
+        (lambda ts: [dict(ts[0], name=f"t{i}") for i in range(MAX_THRUSTERS + 1)], "thrusters",
+         f"expected 1 to {MAX_THRUSTERS}"),
+        (lambda ts: [], "top level", "missing key(s) ['thrusters']"),
+    ],
+)
+def test_malformed_thruster_entries_are_refused(tmp_path, edit, key, words):
+    path = _as_list_file(tmp_path, edit)
+    with pytest.raises(VehicleFileError) as info:
+        load_vehicle(path)
+    msg = str(info.value)
+    assert str(path) in msg and key in msg and words in msg, msg
