@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import copy
 import xml.etree.ElementTree as ET
+from collections.abc import Sequence
 from importlib import resources
 from pathlib import Path
 
@@ -12,11 +13,13 @@ import numpy as np
 
 from .frames import F, quat_to_matrix
 from .hydrodynamics import RigidBody
+from .vehicle import THRUSTER_NAMES
 
 __all__ = ["BODY_NAME", "THRUSTER_SITES", "build_model", "default_model_path", "rigid_body"]
 
 BODY_NAME = "autolycus"
-THRUSTER_SITES = ("thruster_port", "thruster_stbd", "thruster_fore", "thruster_aft")
+# MJCF site per thruster of the default vehicle: thruster_<name> (its vehicle file's thruster list, in order)
+THRUSTER_SITES: tuple[str, ...] = tuple(f"thruster_{n}" for n in THRUSTER_NAMES)
 
 
 def default_model_path() -> Path:
@@ -129,6 +132,9 @@ def rigid_body(model: mujoco.MjModel, body_id: int | None = None) -> RigidBody:
     return RigidBody(mass=m, r_g=r_g, inertia=i_o)
 
 
-def thruster_sites(model: mujoco.MjModel, body_id: int) -> list[int]:
+def thruster_sites(model: mujoco.MjModel, body_id: int, names: Sequence[str] | None = None) -> list[int]:
+    """Site ids of the thrusters ``names`` (a vehicle's ``thruster_names``; default the default vehicle's) of a
+    vehicle body: sites ``thruster_<name>``."""
     prefix = model.body(body_id).name[: -len(BODY_NAME)]
-    return [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, prefix + s) for s in THRUSTER_SITES]
+    sites = THRUSTER_SITES if names is None else tuple(f"thruster_{n}" for n in names)
+    return [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, prefix + s) for s in sites]

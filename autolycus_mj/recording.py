@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 
 from .atomic import atomic_write_bytes, atomic_write_text, json_default
-from .vehicle import THRUST_TOLERANCE, Vehicle
+from .vehicle import THRUST_TOLERANCE, THRUSTER_NAMES, Vehicle
 
 __all__ = [
     "CHANNELS",
@@ -42,13 +42,14 @@ __all__ = [
 NU_CHANNELS = ("u", "v", "w", "p", "q", "r")
 ETA_CHANNELS = ("x", "y", "z", "phi", "theta", "psi")
 CHANNELS: tuple[str, ...] = NU_CHANNELS + ETA_CHANNELS
-THRUST_COLUMNS: tuple[str, ...] = ("T_port", "T_stbd", "T_fore", "T_aft")
+# T_<name> per thruster of the default vehicle (Autolycus: T_port T_stbd T_fore T_aft), in its vehicle file's order
+THRUST_COLUMNS: tuple[str, ...] = tuple(f"T_{n}" for n in THRUSTER_NAMES)
 COLUMNS: tuple[str, ...] = ("t",) + CHANNELS + THRUST_COLUMNS
 ANGLE_CHANNELS = ("phi", "theta", "psi")
 UNITS: dict[str, str] = {
     "t": "s", "u": "m/s", "v": "m/s", "w": "m/s", "p": "rad/s", "q": "rad/s", "r": "rad/s",
     "x": "m", "y": "m", "z": "m", "phi": "rad", "theta": "rad", "psi": "rad",
-    "T_port": "N", "T_stbd": "N", "T_fore": "N", "T_aft": "N",
+    **{c: "N" for c in THRUST_COLUMNS},
 }
 # |value| beyond which a channel cannot be in SI for this vehicle
 _PLAUSIBLE = {"u": 5.0, "v": 5.0, "w": 5.0, "p": 20.0, "q": 20.0, "r": 20.0, "T": 100.0}
@@ -77,7 +78,7 @@ class Recording:
     """A trajectory: time, commanded thrust, measured channels (NaN = not measured) and metadata."""
 
     t: np.ndarray  # (T,)
-    thrust: np.ndarray  # (T, 4) N
+    thrust: np.ndarray  # (T, len(THRUST_COLUMNS)) N
     channels: dict[str, np.ndarray]  # name -> (T,), only the channels present
     meta: dict[str, Any] = field(default_factory=dict)
     extra: dict[str, np.ndarray] = field(default_factory=dict)
@@ -85,7 +86,7 @@ class Recording:
 
     def __post_init__(self) -> None:
         self.t = np.asarray(self.t, dtype=float)
-        self.thrust = np.asarray(self.thrust, dtype=float).reshape(len(self.t), 4)
+        self.thrust = np.asarray(self.thrust, dtype=float).reshape(len(self.t), len(THRUST_COLUMNS))
         for k in list(self.channels):
             if k not in CHANNELS:
                 raise RecordingError(f"{self.name}: unknown channel {k!r}; channels are {list(CHANNELS)}")
@@ -423,7 +424,7 @@ def read_recording(
     if vehicle is not None:
         tmax = np.asarray(vehicle.max_thrust, dtype=float)
     elif max_thrust is not None:
-        tmax = np.broadcast_to(np.asarray(max_thrust, dtype=float), (4,))
+        tmax = np.broadcast_to(np.asarray(max_thrust, dtype=float), (len(THRUST_COLUMNS),))
     else:
         tmax = _default_max_thrust()
     over = np.abs(thrust) > tmax * (1.0 + THRUST_TOLERANCE)

@@ -12,6 +12,9 @@ import numpy as np
 
 from .recording import Recording, read_recording
 from .simulator import THRUST_TOLERANCE, Simulator
+from .vehicle import THRUSTER_NAMES
+
+_NT = len(THRUSTER_NAMES)  # the default vehicle's thrusters (Autolycus: port stbd fore aft)
 
 __all__ = ["Controller", "ThrustSchedule", "run"]
 
@@ -28,7 +31,7 @@ class ThrustSchedule:
 
     def __post_init__(self) -> None:
         times = np.asarray(self.times, dtype=float)
-        thrust = np.asarray(self.thrust, dtype=float).reshape(len(times), 4)
+        thrust = np.asarray(self.thrust, dtype=float).reshape(len(times), _NT)
         if len(times) == 0 or times[0] != 0.0 or np.any(np.diff(times) <= 0):
             raise ValueError(f"schedule times must start at 0 and increase, got {times.tolist()}")
         if not np.all(np.isfinite(thrust)):
@@ -38,7 +41,7 @@ class ThrustSchedule:
 
     @classmethod
     def constant(cls, thrust: Sequence[float]) -> ThrustSchedule:
-        return cls(np.array([0.0]), np.asarray(thrust, dtype=float).reshape(1, 4))
+        return cls(np.array([0.0]), np.asarray(thrust, dtype=float).reshape(1, _NT))
 
     @classmethod
     def parse(cls, text: str) -> ThrustSchedule:
@@ -47,10 +50,12 @@ class ThrustSchedule:
         for part in filter(None, (p.strip() for p in text.split(";"))):
             m = re.fullmatch(r"([-+0-9.eE]+)\s*:\s*(.+)", part)
             if not m:
-                raise ValueError(f"cannot parse schedule step {part!r}; expected 'TIME: Tport Tstbd Tfore Taft'")
+                raise ValueError(f"cannot parse schedule step {part!r}; expected "
+                                 f"'TIME: {' '.join('T' + n for n in THRUSTER_NAMES)}'")
             vals = [v for v in re.split(r"[,\s]+", m.group(2).strip()) if v]
-            if len(vals) != 4:
-                raise ValueError(f"schedule step {part!r} needs 4 thrust values (port stbd fore aft), got {len(vals)}")
+            if len(vals) != _NT:
+                raise ValueError(f"schedule step {part!r} needs {_NT} thrust values ({' '.join(THRUSTER_NAMES)}), "
+                                 f"got {len(vals)}")
             try:
                 times.append(float(m.group(1)))
                 rows.append([float(v) for v in vals])
@@ -70,11 +75,11 @@ class ThrustSchedule:
     def check_limits(self, max_thrust: np.ndarray | Sequence[float], tolerance: float = 0.05) -> None:
         """Raise ValueError if a step's thrust exceeds ``max_thrust`` (N, per thruster) by more than ``tolerance``
         (a fraction), naming the step time and thruster."""
-        lim = np.asarray(max_thrust, dtype=float).reshape(4) * (1.0 + tolerance)
+        lim = np.asarray(max_thrust, dtype=float).reshape(_NT) * (1.0 + tolerance)
         over = np.abs(self.thrust) > lim
         if over.any():
             i, j = np.argwhere(over)[0]
-            name = ("port", "stbd", "fore", "aft")[j]
+            name = THRUSTER_NAMES[j]
             raise ValueError(
                 f"schedule step at t = {self.times[i]:g} s: {name} thrust {float(self.thrust[i, j])!r} N exceeds the "
                 f"vehicle's max_thrust {lim[j] / (1.0 + tolerance):g} N (+{tolerance:.0%}); thrust is in newtons"

@@ -44,6 +44,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from . import vehicle as _vehicle
 from .frames import euler_to_quat
 from .recording import CHANNELS, THRUST_COLUMNS, Recording
 
@@ -85,7 +86,7 @@ def _ns(t: Any) -> Any:
     import numpy as np
 
     return np.rint(np.asarray(t, dtype=float) * 1e9).astype("timedelta64[ns]")
-THRUSTER_NAMES: tuple[str, ...] = ("port", "stbd", "fore", "aft")  # the order of Recording.thrust columns
+THRUSTER_NAMES: tuple[str, ...] = _vehicle.THRUSTER_NAMES  # the default vehicle's, the order of Recording.thrust
 THRUST_ARROW_M_PER_N = 0.2  # thrust arrow length per newton (full thrust 1.75 N -> 0.35 m)
 
 # ---------------------------------------------------------------------------------------------- entity paths

@@ -26,7 +26,7 @@ from gymnasium import spaces, utils
 from autolycus_mj import frames
 from autolycus_mj.effects import Effects
 from autolycus_mj.simulator import SimulationDiverged, Simulator
-from autolycus_mj.vehicle import NEGATIVE_COEFFICIENTS, Coefficients, Vehicle, load_vehicle
+from autolycus_mj.vehicle import NEGATIVE_COEFFICIENTS, THRUSTER_NAMES, Coefficients, Vehicle, load_vehicle
 
 from .plant import Plant, sample_effects, task_vehicle
 
@@ -236,8 +236,9 @@ class TaskCore:
         self.target_depth = np.zeros(n_)
         self.target_speed = np.zeros(n_)
         self.target_heading = np.zeros(n_)
-        self.prev_action = np.zeros((n_, 4))
-        self.command = np.zeros((n_, 4))  # commanded thrust of the last step, N
+        nt = len(self.vehicle.thrusters)
+        self.prev_action = np.zeros((n_, nt))
+        self.command = np.zeros((n_, nt))  # commanded thrust of the last step, N
         self.last_obs = np.zeros((n_, len(self.OBS_NAMES)), dtype=np.float32)
         self.eta = np.zeros((n_, 6))
         self.nu = np.zeros((n_, 6))
@@ -274,7 +275,8 @@ class TaskCore:
 
     @staticmethod
     def action_space() -> spaces.Box:
-        return spaces.Box(-1.0, 1.0, shape=(4,), dtype=np.float32)
+        """One normalised command per thruster of the default vehicle file (Autolycus: port, stbd, fore, aft)."""
+        return spaces.Box(-1.0, 1.0, shape=(len(THRUSTER_NAMES),), dtype=np.float32)
 
     # ------------------------------------------------------------------ reset
     def reset_vehicles(self, idx: Sequence[int] | np.ndarray, rngs: Sequence[np.random.Generator]) -> None:
@@ -390,13 +392,14 @@ class TaskCore:
         parked (at rest, zero thrust), so the other vehicles' results do not depend on it.
         """
         a = np.asarray(action, dtype=float)
-        if a.shape != (self.n, 4):
-            raise ValueError(f"action must have shape ({self.n}, 4) (port, stbd, fore, aft), got {a.shape}")
+        names = self.vehicle.thruster_names
+        if a.shape != (self.n, len(names)):
+            raise ValueError(f"action must have shape ({self.n}, {len(names)}) ({', '.join(names)}), got {a.shape}")
         if not np.all(np.isfinite(a)):
             bad = np.argwhere(~np.isfinite(a))[0]
             raise ValueError(
                 f"non-finite action {a[bad[0]].tolist()} for vehicle {bad[0]}: actions must be finite numbers in "
-                f"[-1, 1] (normalised thrust port, stbd, fore, aft)"
+                f"[-1, 1] (normalised thrust {', '.join(names)})"
             )
         a = np.clip(a, -1.0, 1.0)
         if frozen is not None:
@@ -587,8 +590,9 @@ class AutolycusEnv(gym.Env, utils.EzPickle):
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         a = np.asarray(action, dtype=float)
-        if a.shape != (4,):
-            raise ValueError(f"action must have shape (4,) (port, stbd, fore, aft), got {a.shape}")
+        names = self.task.vehicle.thruster_names
+        if a.shape != (len(names),):
+            raise ValueError(f"action must have shape ({len(names)},) ({', '.join(names)}), got {a.shape}")
         diverged = self.task.step_physics(a[None, :])
         obs, reward, terminated, info = self.task.finish_step(diverged, [self.np_random])
         # truncation=False: the time limit is handled by the TimeLimit wrapper added by gymnasium.make

@@ -51,11 +51,35 @@ __all__ = [
     "obs_names_for",
     "register_policy",
     "thrust_limits_for",
+    "thruster_geometry",
 ]
 
-T_FORCE = 1.75  # N, autodynsc.m Tforce (= the vehicle file's max thrust)
-# thruster geometry (vehicle file / autosc.m): fore and aft vertical thrusters, horizontal thrusters' y offset
-X_FORE, X_AFT, Y_P = 0.327, 0.510, 0.200
+
+
+def thruster_geometry(vehicle: Any = None) -> tuple[float, float, float, float]:
+    """(T_FORCE, X_FORE, X_AFT, Y_P) of a vehicle with the thesis controllers' layout (default: the default vehicle
+    file): the rated thrust of its first thruster (N, autodynsc.m Tforce), the lever arms (m) of the fore and aft
+    vertical thrusters (x of the third, -x of the fourth) and the horizontal thrusters' |y| offset (the first).
+
+    The controllers below are Autolycus's (thesis chapter 5): thrusters in the order port, stbd (pushing +x, at
+    y = -+Y_P), fore, aft (pushing +z); another layout is refused here, naming its thrusters."""
+    from autolycus_mj.vehicle import load_vehicle
+
+    veh = load_vehicle() if vehicle is None else vehicle
+    th = veh.thrusters
+    ok = (len(th) == 4 and all(t.direction == (1.0, 0.0, 0.0) for t in th[:2])
+          and all(t.direction == (0.0, 0.0, 1.0) for t in th[2:]) and th[0].position[1] == -th[1].position[1] < 0
+          and th[2].position[0] > 0 > th[3].position[0])
+    if not ok:
+        raise ValueError(
+            f"vehicle {veh.name} ({veh.path}): the thesis controllers need 4 thrusters: two horizontal (+x) at "
+            f"y = -+y_p, then fore and aft vertical (+z); got {[(t.name, t.position, t.direction) for t in th]}"
+        )
+    return float(th[0].max_thrust), float(th[2].position[0]), float(-th[3].position[0]), float(-th[0].position[1])
+
+
+# the default vehicle's (Autolycus: 1.75 N, 0.327 m, 0.510 m, 0.200 m, vehicle file / autosc.m)
+T_FORCE, X_FORE, X_AFT, Y_P = thruster_geometry()
 
 
 class Predictor(Protocol):

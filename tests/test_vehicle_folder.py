@@ -125,3 +125,25 @@ def test_malformed_thruster_entries_are_refused(tmp_path, edit, key, words):
         load_vehicle(path)
     msg = str(info.value)
     assert str(path) in msg and key in msg and words in msg, msg
+
+
+def test_names_and_limits_elsewhere_come_from_the_vehicle_file(tmp_path):
+    from autolycus_mj import model, recording, rollout
+    from autolycus_mj.identification._src import synth
+    from envs import controllers
+    from envs.base import TaskCore
+
+    v = load_vehicle()
+    assert recording.THRUST_COLUMNS == tuple(f"T_{n}" for n in v.thruster_names) == ("T_port", "T_stbd", "T_fore",
+                                                                                       "T_aft")
+    assert model.THRUSTER_SITES == tuple(f"thruster_{n}" for n in v.thruster_names)
+    # the thesis controllers' numbers, as they were written by hand (vehicle file / autosc.m)
+    assert controllers.thruster_geometry(v) == (1.75, 0.327, 0.510, 0.200)
+    assert (controllers.T_FORCE, controllers.X_FORE, controllers.X_AFT, controllers.Y_P) == (1.75, 0.327, 0.510, 0.2)
+    assert synth.TMAX == 1.75
+    assert TaskCore.action_space().shape == (len(v.thrusters),)
+    with pytest.raises(ValueError, match=r"needs 4 thrust values \(port stbd fore aft\)"):
+        rollout.ThrustSchedule.parse("0: 1 1 0")
+    five = load_vehicle(_as_list_file(tmp_path, _fifth))
+    with pytest.raises(ValueError, match=r"thesis controllers need 4 thrusters.*'lateral'"):
+        controllers.thruster_geometry(five)

@@ -24,7 +24,9 @@ from ...simulator import Simulator
 from ...vehicle import Coefficients, Vehicle, load_vehicle
 from .common import DEFAULT_NOISE, STATE
 
-TMAX = 1.75
+# the default vehicle's smallest rated thrust (Autolycus: 1.75 N every thruster, sec. 4.7): synthetic commands are
+# clipped to it
+TMAX = float(load_vehicle().max_thrust.min())
 
 
 @dataclass(frozen=True)
