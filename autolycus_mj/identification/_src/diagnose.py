@@ -65,7 +65,11 @@ class Criteria:
     alpha: float = 1e-4  # F-test level (about 1e-3 over the 9 candidates, Bonferroni)
     min_delta_bic: float = 10.0  # "very strong" evidence
     min_fraction: float = 0.2  # share of the current model's excess misfit it must remove
-    min_chi2_per_sample: float = 0.01  # and chi^2 per residual it must remove (practical significance)
+    # ... and chi^2 per residual it must remove (practical significance): 0.05 of the noise variance, i.e.
+    # predictions changed by ~0.2 sigma RMS. At 0.01 a clean truth campaign (baseline chi^2/N 0.998) got
+    # linear_damping named for removing 0.017 per residual: what the simulator's own time stepping leaves
+    # against an exact integrator (measured: the turn's heading 0.18 sigma RMS off at dt = 0.01 s)
+    min_chi2_per_sample: float = 0.05
     undecided_chi2: float = 10.0  # two candidates closer than this (effective chi^2) fit equally well
     # ... or closer than this share of the improvement the better one brings (with thousands of residuals and a
     # model that is never exact, a difference of 0.1 % of the evidence is no basis for choosing)
@@ -82,6 +86,8 @@ class Criteria:
     holdout_veto_on_time_split: bool = False
     # candidate refits also re-estimate the measured start components (else held at the current model's)
     refit_measured_starts: bool = True
+    # after the forward selection, drop an earlier effect that the later ones make redundant
+    backward_elimination: bool = True
     # re-estimate per-(recording, channel) weights from the current model's own misfit before each round
     # (maximum likelihood with unknown per-channel misfit variance); off by default: it down-weights exactly
     # the channels where a missing effect shows (with it on, current, linear damping and CG offset failed)
@@ -958,9 +964,52 @@ def diagnose(
                 })
         accepted.append(entry)
         current = te["model"]
+    # backward elimination: with two or more effects, each earlier one must still earn its place next to the
+    # later ones (an effect accepted first may have stood in for one found after it: measured, a uniform 1 %
+    # thrust_gain named before the concealed cg_offset)
+    dropped: list[dict[str, Any]] = []
+    while len(accepted) >= 2 and crit.backward_elimination:
+        cur_vals = _effect_values(current)
+        init_vals = initial_states(current.space, current.result.x, ev)
+        c_cur = current.coefficients_effects()[0]
+        tries = []
+        for ent in accepted[:-1]:
+            nm = ent["name"]
+            vals = {k: v for k, v in cur_vals.items() if not k.startswith(f"{nm}.")}
+            sp = _space(coef_names, c_cur, base, vals, ev, fit_idx, init_vals, z_max, None)
+            pr_r = Problem(ev, sp, fit_idx)
+            pr_r.w = current.problem.w.copy()
+            tries.append((nm, sp, pr_r))
+        results = run_concurrently(ev, [levenberg_marquardt(pr, np.zeros(len(sp)), max_iter=max_iter,
+                                                            min_sensitivity=0.3) for _, sp, pr in tries])
+        worst = None
+        for (nm, sp, pr_r), res in zip(tries, results, strict=True):
+            if not res.success:
+                continue
+            red_m = _Model(sp, pr_r, res, [e for e in current.effects if e != nm])
+            st = _stats(red_m, current, nm, crit)
+            keep = (st["significant"] and st["fraction_of_misfit_explained"] >= crit.min_fraction
+                    and st["delta_chi2_noise_units"] >= crit.min_chi2_per_sample * st["n_residuals"])
+            log(f"backward elimination: without {nm} chi2 +{st['delta_chi2_noise_units']:.0f} "
+                f"(fraction {st['fraction_of_misfit_explained']:.2f}, p {st['p_value']:.2g}) -> "
+                f"{'kept' if keep else 'dropped'}")
+            if not keep and (worst is None or st["delta_chi2"] < worst[2]["delta_chi2"]):
+                worst = (nm, red_m, st)
+        if worst is None:
+            break
+        nm, current, st = worst
+        ent = next(e for e in accepted if e["name"] == nm)
+        accepted.remove(ent)
+        dropped.append({"name": nm, "parameters": ent["parameters"], "ci": ent["ci"], "evidence": st,
+                        "reason": (f"redundant once {', '.join(e['name'] for e in accepted)} joined the model: "
+                                   f"removing it costs {st['delta_chi2_noise_units']:.0f} chi^2 "
+                                   f"({st['fraction_of_misfit_explained']:.0%} of the misfit left, "
+                                   f"p = {st['p_value']:.2g}; it had stood in for what was found after it)"),
+                        "warnings": ent["warnings"]})
+        undecided = [u for u in undecided if u["kept_in_model"] != nm]
     # rejected: everything evaluated in the last round and not accepted, plus untestable ones
     named = {e["name"] for e in accepted}
-    rejected = []
+    rejected = list(dropped)
     for name, e in last_eval.items():
         if name in named or (e["accept"] and name not in named and False):
             continue

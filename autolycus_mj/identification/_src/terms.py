@@ -24,7 +24,7 @@ thrust, ... in every measured DOF) *inside the simulation-error fit*:
 4. **Acceptance** of each added term, the effects' own tests (``diagnose._stats``, with k = 1 new parameter, and
    the held-out veto): F-test with the per-block effective sample size at ``alpha`` x 9 / (candidates screened)
    (the library's Bonferroni share spread over the larger search), delta BIC > 10, its 95 % CI excluding 0, not
-   at a bound, >= 20 % of the current excess misfit and >= 0.01 of the noise variance per residual removed, and
+   at a bound, >= 20 % of the current excess misfit and >= 0.05 of the noise variance per residual removed, and
    (with held-out recordings) the held-out prediction chi^2 improved by >= 2 %.
 
 Candidates: every feature of :data:`autolycus_mj.force_terms.FEATURES` in every DOF that is measured and (as the
