@@ -302,12 +302,18 @@ def simulate_schedule(
     name: str = "custom",
     meta: Mapping[str, Any] | None = None,
     record_dt: float = 0.1,
+    vehicle: Any = None,
 ) -> Recording:
-    """Simulate a :class:`~autolycus_mj.rollout.ThrustSchedule` from rest at the surface (as autosc.m)."""
+    """Simulate a :class:`~autolycus_mj.rollout.ThrustSchedule` from rest at the surface (as autosc.m).
+
+    ``vehicle``: a :class:`~autolycus_mj.vehicle.Vehicle`, a vehicle NAME or PATH (:func:`vehicle.load_vehicle`), or
+    None (the default vehicle file); given, the recording's metadata names its file."""
     from .rollout import run
     from .simulator import Simulator
+    from .vehicle import Vehicle, load_vehicle
 
-    sim = Simulator(coefficients=coefficients, dt=dt, ballast=ballast)
+    veh = vehicle if vehicle is None or isinstance(vehicle, Vehicle) else load_vehicle(vehicle)
+    sim = Simulator(vehicle=veh, coefficients=coefficients, dt=dt, ballast=ballast)
     cname, cvalues = _coefficient_meta(coefficients)
     info: dict[str, Any] = {
         "maneuver": name,
@@ -320,6 +326,8 @@ def simulate_schedule(
     }
     if cvalues is not None:
         info["coefficient_values"] = cvalues
+    if veh is not None:
+        info["vehicle"] = {"name": veh.name, "file": str(veh.path)}
     info.update(meta or {})
     return run(
         sim, schedule, duration, record_dt=record_dt, eta0=np.zeros(6), nu0=np.zeros(6), name=name, meta=info
@@ -333,8 +341,10 @@ def simulate_maneuver(
     duration: float | None = None,
     dt: float | None = None,
     ballast: float | None = None,
+    vehicle: Any = None,
 ) -> Recording:
-    """Simulate one chapter-5 maneuver (default: its thrust, ballast and duration) into a Recording."""
+    """Simulate one chapter-5 maneuver (default: its thrust, ballast and duration) into a Recording
+    (``vehicle`` as in :func:`simulate_schedule`)."""
     from .rollout import ThrustSchedule
 
     m = get_maneuver(name)
@@ -346,6 +356,7 @@ def simulate_maneuver(
         ballast=m.ballast if ballast is None else ballast,
         name=m.name,
         meta={"title": m.title, "thesis_figure": m.thesis_figure, "real_figure": m.real_figure},
+        vehicle=vehicle,
     )
 
 
@@ -685,9 +696,19 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     if args.duration is not None and args.duration <= 0:
         print(f"autolycus-mj simulate: error: --duration must be positive, got {args.duration}", file=sys.stderr)
         return 2
+    vehicle = None
+    if args.vehicle is not None:
+        from .vehicle import VehicleFileError, load_vehicle
+
+        try:
+            vehicle = load_vehicle(args.vehicle)
+        except VehicleFileError as exc:
+            print(f"autolycus-mj simulate: error: --vehicle: {exc}", file=sys.stderr)
+            return 2
     if args.maneuver is not None:
         rec = simulate_maneuver(
-            args.maneuver, coefficients=args.coefficients, duration=args.duration, dt=args.dt, ballast=args.ballast
+            args.maneuver, coefficients=args.coefficients, duration=args.duration, dt=args.dt, ballast=args.ballast,
+            vehicle=vehicle,
         )
         maneuver = args.maneuver
     else:
@@ -702,7 +723,8 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
             print(f"autolycus-mj simulate: error: bad thrust schedule: {exc}", file=sys.stderr)
             return 2
         rec = simulate_schedule(
-            schedule, args.duration or default, coefficients=args.coefficients, dt=args.dt, ballast=args.ballast
+            schedule, args.duration or default, coefficients=args.coefficients, dt=args.dt, ballast=args.ballast,
+            vehicle=vehicle,
         )
         maneuver = None
     paths = save_outputs(rec, args.out, plots=not args.no_plots, maneuver=maneuver)
@@ -762,6 +784,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--schedule", help='thrust schedule "TIME: Tport Tstbd Tfore Taft; ..." in s and N '
                    '(e.g. "0: 1.75 1.75 0 0; 30: 0 0 0 0"); output named "custom"')
     p.add_argument("--schedule-file", type=Path, help="thrust schedule from a recording-format CSV/Parquet file")
+    p.add_argument("--vehicle", metavar="NAME|PATH",
+                   help="vehicle: a name (assets/NAME/), a vehicle file or a folder holding vehicle.toml "
+                        "(default: autolycus)")
     p.add_argument("--coefficients", default="final", help="coefficient set (final or strip; default final)")
     p.add_argument("--duration", type=float, help="duration in s (default: the maneuver's)")
     p.add_argument("--dt", type=float, help="physics time step in s (default 0.01)")

@@ -429,7 +429,9 @@ def regenerate(xml_path: str | os.PathLike[str], vehicle_toml: str | os.PathLike
 
 def _cmd_model(args: argparse.Namespace) -> int:
     xml = Path(args.xml) if args.xml else default_xml_path()
-    vehicle = Path(args.vehicle) if args.vehicle else default_vehicle_path()
+    from .vehicle import vehicle_path
+
+    vehicle = vehicle_path(args.vehicle) if args.vehicle else default_vehicle_path()  # NAME or PATH
     if args.regenerate:  # rewrites the XML in place: it must be a writable file, and not the vehicle file
         from .atomic import OutputPathError, check_output_file
 
@@ -466,7 +468,8 @@ def register(subparsers: argparse._SubParsersAction[Any]) -> None:  # noqa: SLF0
     p.add_argument("--check", action="store_true", help="exit 1 if the XML's inertial block is stale")
     p.add_argument("--audit", action="store_true", help="report the inconsistencies of Table 4-1")
     p.add_argument("--xml", metavar="PATH", help="MJCF file (default: the packaged autolycus.xml)")
-    p.add_argument("--vehicle", metavar="PATH", help="vehicle file (default: the packaged autolycus.toml)")
+    p.add_argument("--vehicle", metavar="NAME|PATH",
+                   help="vehicle name, vehicle file or folder holding vehicle.toml (default: autolycus)")
     func: Callable[[argparse.Namespace], int] = _cmd_model
     p.set_defaults(func=func)
 

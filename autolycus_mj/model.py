@@ -5,7 +5,6 @@ from __future__ import annotations
 import copy
 import xml.etree.ElementTree as ET
 from collections.abc import Sequence
-from importlib import resources
 from pathlib import Path
 
 import mujoco
@@ -13,24 +12,30 @@ import numpy as np
 
 from .frames import F, quat_to_matrix
 from .hydrodynamics import RigidBody
-from .vehicle import THRUSTER_NAMES
+from .vehicle import THRUSTER_NAMES, VehicleFileError, assets_dir, default_vehicle_path, read_vehicle_toml
 
 __all__ = ["BODY_NAME", "THRUSTER_SITES", "build_model", "default_model_path", "rigid_body"]
 
-BODY_NAME = "autolycus"
+
+
+def _default_body() -> str:
+    """The default vehicle file's [model] body (Autolycus: ``autolycus``)."""
+    try:
+        doc = read_vehicle_toml(default_vehicle_path())
+    except VehicleFileError:
+        return "autolycus"  # a broken packaged file: load_vehicle() says why when it is used
+    body = doc.get("model", {}).get("body") if isinstance(doc.get("model"), dict) else None
+    return str(body) if body else "autolycus"
+
+
+BODY_NAME = _default_body()
 # MJCF site per thruster of the default vehicle: thruster_<name> (its vehicle file's thruster list, in order)
 THRUSTER_SITES: tuple[str, ...] = tuple(f"thruster_{n}" for n in THRUSTER_NAMES)
 
 
 def default_model_path() -> Path:
     """The packaged MJCF: ``assets/autolycus.xml`` in a checkout, ``autolycus_mj/assets`` in a wheel."""
-    try:
-        p = Path(str(resources.files("autolycus_mj.assets") / "autolycus.xml"))
-        if p.is_file():
-            return p
-    except ModuleNotFoundError:
-        pass
-    return Path(__file__).resolve().parents[1] / "assets" / "autolycus.xml"
+    return assets_dir() / "autolycus.xml"
 
 
 def build_model(
@@ -40,6 +45,7 @@ def build_model(
     spacing: float = 3.0,
     sensors: bool | None = None,
     visuals: bool | None = None,
+    body: str | None = None,
 ) -> mujoco.MjModel:
     """Compile a model holding n independent vehicles (no contacts between them).
 
@@ -59,13 +65,14 @@ def build_model(
     visuals = n == 1 if visuals is None else visuals
     if n == 1 and sensors and visuals:
         return mujoco.MjModel.from_xml_path(str(path))
-    xml = multi_vehicle_xml(path, n, spacing=spacing, sensors=sensors, visuals=visuals)
+    xml = multi_vehicle_xml(path, n, spacing=spacing, sensors=sensors, visuals=visuals, body=body)
     # compile from text with the model's folder as the asset directory
     return mujoco.MjModel.from_xml_string(xml)
 
 
 def multi_vehicle_xml(
-    path: Path, n: int, *, spacing: float = 3.0, sensors: bool = False, visuals: bool = True
+    path: Path, n: int, *, spacing: float = 3.0, sensors: bool = False, visuals: bool = True,
+    body: str | None = None,
 ) -> str:
     """The MJCF text of n copies of the vehicle body (names prefixed ``v{i}/``).
 
@@ -74,14 +81,16 @@ def multi_vehicle_xml(
     """
     root = ET.parse(path).getroot()
     world = root.find("worldbody")
-    body = world.find(f"body[@name='{BODY_NAME}']") if world is not None else None
-    if world is None or body is None:
-        raise ValueError(f"{path}: no <body name={BODY_NAME!r}> in <worldbody>")
-    world.remove(body)
+    name = BODY_NAME if body is None else body
+    found = world.find(f"body[@name='{name}']") if world is not None else None
+    if world is None or found is None:
+        raise ValueError(f"{path}: no <body name={name!r}> in <worldbody>")
+    body_el = found
+    world.remove(body_el)
     if not visuals:
         for tag in ("geom", "camera") if sensors else ("geom", "site", "camera"):
-            for el in body.findall(tag):
-                body.remove(el)
+            for el in body_el.findall(tag):
+                body_el.remove(el)
         option = root.find("option")
         if option is None:
             option = ET.SubElement(root, "option")
@@ -93,10 +102,10 @@ def multi_vehicle_xml(
             sensor_block.remove(s)
         if not sensors:
             root.remove(sensor_block)
-    pos0 = [float(x) for x in body.get("pos", "0 0 0").split()]
+    pos0 = [float(x) for x in body_el.get("pos", "0 0 0").split()]
     for i in range(n):
         prefix = f"v{i}/"
-        b = copy.deepcopy(body)
+        b = copy.deepcopy(body_el)
         for el in b.iter():
             if "name" in el.attrib:
                 el.set("name", prefix + el.attrib["name"])
@@ -112,11 +121,12 @@ def multi_vehicle_xml(
     return ET.tostring(root, encoding="unicode")
 
 
-def vehicle_bodies(model: mujoco.MjModel) -> list[int]:
-    """Body ids of the vehicles, in order."""
-    ids = [i for i in range(model.nbody) if model.body(i).name.split("/")[-1] == BODY_NAME]
+def vehicle_bodies(model: mujoco.MjModel, body: str | None = None) -> list[int]:
+    """Body ids of the vehicles (bodies named ``body``, default :data:`BODY_NAME`, or ``v{i}/body``), in order."""
+    name = BODY_NAME if body is None else body
+    ids = [i for i in range(model.nbody) if model.body(i).name.split("/")[-1] == name]
     if not ids:
-        raise ValueError(f"model has no body named {BODY_NAME!r}")
+        raise ValueError(f"model has no body named {name!r}")
     return ids
 
 
@@ -135,6 +145,7 @@ def rigid_body(model: mujoco.MjModel, body_id: int | None = None) -> RigidBody:
 def thruster_sites(model: mujoco.MjModel, body_id: int, names: Sequence[str] | None = None) -> list[int]:
     """Site ids of the thrusters ``names`` (a vehicle's ``thruster_names``; default the default vehicle's) of a
     vehicle body: sites ``thruster_<name>``."""
-    prefix = model.body(body_id).name[: -len(BODY_NAME)]
+    name = model.body(body_id).name
+    prefix = name[: name.rfind("/") + 1]  # "v{i}/" in a multi-vehicle model
     sites = THRUSTER_SITES if names is None else tuple(f"thruster_{n}" for n in names)
     return [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, prefix + s) for s in sites]

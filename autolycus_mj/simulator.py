@@ -140,7 +140,9 @@ class Simulator:
                 f"declare {kernel.PER_THRUSTER_SLOTS}: simulating other thruster counts is not supported yet"
             )
         self.backend = "c" if backend == "c" or (backend == "auto" and kernel.available()) else "numpy"
-        self.model = build_model(n, model_path, visuals=visuals, sensors=visuals)
+        # the vehicle file's [model] mjcf and body (default: the packaged Autolycus model)
+        model_path = model_path if model_path is not None else self.vehicle.model_path
+        self.model = build_model(n, model_path, visuals=visuals, sensors=visuals, body=self.vehicle.body)
         if dt is not None:
             if not 0 < dt <= 0.05:
                 raise ValueError(f"time step dt = {dt} s is outside (0, 0.05]")
@@ -152,7 +154,7 @@ class Simulator:
         self._warned = 0  # bad-state warnings already reported (a raise sets it, so each is reported once)
         self._wdata: mujoco.MjData | None = self.data
         self._wnumber = self.data.warning.number  # live view of MjData.warning[:].number
-        bodies = vehicle_bodies(self.model)
+        bodies = vehicle_bodies(self.model, self.vehicle.body)
         if len(bodies) != n or self.model.nq != 7 * n or self.model.nv != 6 * n:
             raise ValueError("model must hold exactly one free joint per vehicle")
         self.rigid = rigid_body(self.model, bodies[0])

@@ -160,8 +160,9 @@ def from_vehicle(vehicle_toml: str | Path) -> tuple[dict[str, float], dict[str, 
 
 def _cmd_strip_theory(args: argparse.Namespace) -> int:
     from autolycus_mj import mass_properties
+    from autolycus_mj.vehicle import vehicle_path
 
-    vehicle = Path(args.vehicle) if args.vehicle else mass_properties.default_vehicle_path()
+    vehicle = vehicle_path(args.vehicle) if args.vehicle else mass_properties.default_vehicle_path()  # NAME or PATH
     est, listed = from_vehicle(vehicle)
     if args.toml:
         print("[coefficients.strip]")
@@ -188,7 +189,8 @@ def register(subparsers: argparse._SubParsersAction[Any]) -> None:  # noqa: SLF0
     if "strip-theory" in subparsers.choices:
         return
     p = subparsers.add_parser("strip-theory", help="strip-theory coefficient estimates (thesis ch. 4)")
-    p.add_argument("--vehicle", metavar="PATH", help="vehicle file (default: the packaged autolycus.toml)")
+    p.add_argument("--vehicle", metavar="NAME|PATH",
+                   help="vehicle name, vehicle file or folder holding vehicle.toml (default: autolycus)")
     p.add_argument("--toml", action="store_true", help="print a [coefficients.strip] TOML block")
     func: Callable[[argparse.Namespace], int] = _cmd_strip_theory
     p.set_defaults(func=func)

@@ -29,8 +29,11 @@ __all__ = [
     "THRUSTER_NAMES",
     "Vehicle",
     "VehicleFileError",
+    "assets_dir",
     "default_vehicle_path",
+    "known_vehicles",
     "load_vehicle",
+    "vehicle_path",
     "read_vehicle_toml",
 ]
 
@@ -206,6 +209,8 @@ class Vehicle:
     thrusters: tuple[Thruster, ...]
     coefficient_sets: Mapping[str, Coefficients]
     sources: Mapping[str, str] = field(default_factory=dict)
+    model_path: Path | None = None  # the MJCF of [model] mjcf; None: model.default_model_path()
+    body: str | None = None  # the vehicle's MJCF body ([model] body); None: model.BODY_NAME
 
     def coefficients(self, name: str = "final") -> Coefficients:
         try:
@@ -254,8 +259,55 @@ class Vehicle:
         return dataclasses.replace(self, ballast=float(ballast))
 
 
+VEHICLE_FILE = "vehicle.toml"  # the vehicle file of a vehicle folder assets/NAME/
+
+
 def default_vehicle_path() -> Path:
     return Path(str(resources.files("autolycus_mj") / "data" / "autolycus.toml"))
+
+
+def assets_dir() -> Path:
+    """The packaged assets folder (MJCF models, one folder per vehicle): ``assets/`` in a checkout,
+    ``autolycus_mj/assets`` in a wheel."""
+    try:
+        p = Path(str(resources.files("autolycus_mj.assets")))
+        if p.is_dir():
+            return p
+    except ModuleNotFoundError:
+        pass
+    return Path(__file__).resolve().parents[1] / "assets"
+
+
+def known_vehicles() -> list[str]:
+    """Names :func:`vehicle_path` resolves: folders ``assets/NAME/`` holding a ``vehicle.toml``, and the packaged
+    vehicle files ``autolycus_mj/data/NAME.toml``."""
+    names = {p.parent.name for p in assets_dir().glob(f"*/{VEHICLE_FILE}")}
+    names |= {p.stem for p in default_vehicle_path().parent.glob("*.toml")}
+    return sorted(names)
+
+
+def vehicle_path(vehicle: str | Path | None = None) -> Path:
+    """The vehicle file of ``vehicle``: None -> the default (packaged Autolycus) file; an existing folder -> its
+    ``vehicle.toml``; an existing file, a :class:`~pathlib.Path`, or a string with a folder or a suffix -> that
+    path; any other string is a vehicle NAME: ``assets/NAME/vehicle.toml``, else ``autolycus_mj/data/NAME.toml``
+    (where the Autolycus file still lives: ``autolycus_mj/truth`` reads it there)."""
+    if vehicle is None:
+        return default_vehicle_path()
+    p = Path(vehicle)
+    if p.is_dir():
+        if not (p / VEHICLE_FILE).is_file():
+            raise VehicleFileError(f"vehicle folder {p} has no {VEHICLE_FILE}")
+        return p / VEHICLE_FILE
+    if p.exists() or isinstance(vehicle, Path) or p.suffix or len(p.parts) != 1:
+        return p
+    name = str(vehicle)
+    for cand in (assets_dir() / name / VEHICLE_FILE, default_vehicle_path().parent / f"{name}.toml"):
+        if cand.is_file():
+            return cand
+    raise VehicleFileError(
+        f"no vehicle named {name!r} (known: {', '.join(known_vehicles())}); give a name, or the path of a vehicle "
+        f"file or of a folder holding {VEHICLE_FILE}"
+    )
 
 
 def _quantity(path: Path, key: str, raw: Any, unit: str, *, shape: int | None = None) -> Any:
@@ -382,6 +434,27 @@ def read_vehicle_toml(path: str | Path) -> dict[str, Any]:
         raise VehicleFileError(f"{path}: not valid TOML: {exc}") from None
 
 
+def _model_table(path: Path, table: Any) -> tuple[Path | None, str | None]:
+    """[model]: ``mjcf`` (the MuJoCo model's file name, looked up beside the vehicle file, else in the packaged
+    assets folder) and ``body`` (the vehicle's body in it); both optional."""
+    if table is None:
+        return None, None
+    _check_keys(path, "model", table, set(), {"mjcf", "body"})
+    mjcf: Path | None = None
+    if "mjcf" in table:
+        name = table["mjcf"]
+        if not isinstance(name, str) or not name.strip():
+            raise VehicleFileError(f"{path}: model.mjcf = {name!r} must be a file name")
+        cands = [path.parent / name, assets_dir() / name]
+        mjcf = next((c for c in cands if c.is_file()), None)
+        if mjcf is None:
+            raise VehicleFileError(f"{path}: model.mjcf: {name!r} is neither {cands[0]} nor {cands[1]}")
+    body = table.get("body")
+    if body is not None and (not isinstance(body, str) or not THRUSTER_NAME.fullmatch(body)):
+        raise VehicleFileError(f"{path}: model.body = {body!r} must be an MJCF body name (letters, digits, '_')")
+    return mjcf, body
+
+
 def _in_range(path: Path, key: str, v: float, lo: float, hi: float, unit: str, hint: str = "") -> None:
     if not lo <= v <= hi:
         raise VehicleFileError(
@@ -411,20 +484,22 @@ def _check_geometry(path: Path, geo: Mapping[str, float]) -> None:
 
 
 def load_vehicle(path: str | Path | None = None) -> Vehicle:
-    """Load and validate a vehicle file (default: the packaged Autolycus file).
+    """Load and validate a vehicle file (default: the packaged Autolycus file); ``path`` may also be a vehicle
+    NAME or a vehicle folder (:func:`vehicle_path`).
 
     This is the one reader of vehicle files: the simulator, the envs, identification, ``strip-theory`` and
     ``model`` all go through it. Besides keys, units and signs it checks plausible physical ranges
     (:data:`RHO_RANGE`, :data:`G_RANGE`, lengths relative to the overall length, thrust, ballast, coefficient
     magnitudes) and that the component table exists.
     """
-    path = Path(path) if path is not None else default_vehicle_path()
+    path = vehicle_path(path)
     doc = read_vehicle_toml(path)
 
     _check_keys(
         path, "top level", doc, {"schema", "name", "environment", "mass", "geometry", "thrusters", "coefficients"},
-        {"description"},
+        {"description", "model"},
     )
+    model_path, body = _model_table(path, doc.get("model"))
     if doc["schema"] != 1:
         raise VehicleFileError(f"{path}: schema = {doc['schema']!r} is not supported (expected 1)")
     sources: dict[str, str] = {}
@@ -526,6 +601,8 @@ def load_vehicle(path: str | Path | None = None) -> Vehicle:
         thrusters=tuple(thrusters),
         coefficient_sets=sets,
         sources=sources,
+        model_path=model_path,
+        body=body,
     )
 
 

@@ -35,6 +35,7 @@ def test_wheel_layout(wheel: Path) -> None:
     assert not tops & {"envs", "training", "tests", "assets", "bench", "scripts"}, tops
     for required in (
         "autolycus_mj/assets/autolycus.xml",
+        "autolycus_mj/assets/autolycus/README.md",
         "autolycus_mj/data/autolycus.toml",
         "autolycus_mj/data/autolycus-components.csv",
         "autolycus_mj/envs/__init__.py",

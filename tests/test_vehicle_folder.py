@@ -147,3 +147,102 @@ def test_names_and_limits_elsewhere_come_from_the_vehicle_file(tmp_path):
     five = load_vehicle(_as_list_file(tmp_path, _fifth))
     with pytest.raises(ValueError, match=r"thesis controllers need 4 thrusters.*'lateral'"):
         controllers.thruster_geometry(five)
+
+
+def _folder(tmp_path: Path, body: str | None = None) -> Path:
+    """A vehicle folder holding vehicle.toml (the Autolycus file, thrusters as a list), its component table and,
+    with ``body``, its own MJCF (the Autolycus model with the vehicle body renamed)."""
+    folder = tmp_path / "testbot"
+    folder.mkdir()
+    path = _as_list_file(folder)
+    text = path.read_text()
+    if body is not None:
+        from autolycus_mj.model import default_model_path
+
+        xml = default_model_path().read_text().replace('<body name="autolycus"', f'<body name="{body}"')
+        (folder / "testbot.xml").write_text(xml)
+        text = text.replace('mjcf = "autolycus.xml"\nbody = "autolycus"', f'mjcf = "testbot.xml"\nbody = "{body}"')
+    path.rename(folder / "vehicle.toml")
+    (folder / "vehicle.toml").write_text(text)
+    return folder
+
+
+def test_vehicle_by_name_file_or_folder(tmp_path):
+    from autolycus_mj.model import default_model_path
+    from autolycus_mj.vehicle import known_vehicles, vehicle_path
+
+    a = load_vehicle()
+    b = load_vehicle("autolycus")
+    assert b.path == a.path == default_vehicle_path() and b.thrusters == a.thrusters
+    assert b.coefficients("final") == a.coefficients("final")
+    assert a.model_path == default_model_path() and a.body == "autolycus"
+    assert "autolycus" in known_vehicles()
+    folder = _folder(tmp_path)
+    assert vehicle_path(folder) == folder / "vehicle.toml"
+    c = load_vehicle(folder)
+    assert c.thrusters == a.thrusters and c.components == folder / "autolycus-components.csv"
+    assert c.model_path == default_model_path()  # not beside the file: the packaged assets folder
+    with pytest.raises(VehicleFileError, match=r"no vehicle named 'nautilus' \(known: .*autolycus"):
+        load_vehicle("nautilus")
+    with pytest.raises(VehicleFileError, match=r"has no vehicle.toml"):
+        load_vehicle(tmp_path)
+
+
+def test_a_vehicle_folder_with_its_own_mjcf_simulates(tmp_path):
+    """A vehicle defined by files only (here a copy of Autolycus under another body name) runs in the simulator
+    with the same physics as the packaged one."""
+    v = load_vehicle(_folder(tmp_path, body="testbot"))
+    assert v.model_path == tmp_path / "testbot" / "testbot.xml" and v.body == "testbot"
+    results = []
+    for veh in (load_vehicle(), v):
+        sim = Simulator(vehicle=veh, n=2, backend="numpy")
+        sim.set_command([1.75, 1.0, 0.5, -0.3])
+        sim.step(50)
+        results.append(np.concatenate(sim.state()))
+    np.testing.assert_array_equal(results[0], results[1])
+
+
+def test_model_table_refused_naming_file_and_key(tmp_path):
+    folder = _folder(tmp_path)
+    p = folder / "vehicle.toml"
+    p.write_text(p.read_text().replace('mjcf = "autolycus.xml"', 'mjcf = "missing.xml"'))
+    with pytest.raises(VehicleFileError, match=r"vehicle.toml: model.mjcf: 'missing.xml' is neither"):
+        load_vehicle(p)
+    p.write_text(p.read_text().replace('mjcf = "missing.xml"', 'mjcf = "autolycus.xml"\nscale = 2'))
+    with pytest.raises(VehicleFileError, match=r"vehicle.toml: \[model\] has unknown key\(s\) \['scale'\]"):
+        load_vehicle(p)
+
+
+def test_model_card_thruster_table_matches_the_vehicle_file():
+    from autolycus_mj.vehicle import assets_dir
+
+    card = (assets_dir() / "autolycus" / "README.md").read_text()
+    v = load_vehicle("autolycus")
+    fwd, rev = v.thrust_limits("measured")
+    rows = {line.split("|")[1].strip(): line.split("|") for line in card.splitlines()
+            if line.startswith("| ") and line.split("|")[1].strip() in v.thruster_names}
+    assert list(rows) == list(v.thruster_names)
+    for j, t in enumerate(v.thrusters):
+        cells = rows[t.name]
+        pos = [float(x) for x in cells[2].strip(" ()").split(",")]
+        assert pos == list(t.position), t.name
+        assert [float(x) for x in cells[3].strip(" ()").split(",")] == list(t.direction), t.name
+        assert float(cells[4]) == t.max_thrust
+        assert float(cells[5]) == fwd[j] and float(cells[6].split()[0]) == rev[j], t.name
+
+
+def test_commands_take_vehicle_name_or_path(tmp_path, capsys):
+    import json
+
+    from autolycus_mj.cli import main
+
+    folder = _folder(tmp_path, body="testbot")
+    out = tmp_path / "out"
+    assert main(["simulate", "surge", "--vehicle", str(folder), "--duration", "2", "--out", str(out),
+                 "--no-plots"]) == 0
+    meta = json.loads((out / "surge.json").read_text())
+    assert meta["vehicle"] == {"name": "Autolycus", "file": str(folder / "vehicle.toml")}
+    assert main(["simulate", "surge", "--vehicle", "nautilus", "--duration", "2", "--out", str(out)]) == 2
+    assert "no vehicle named 'nautilus'" in capsys.readouterr().err
+    assert main(["strip-theory", "--vehicle", "autolycus"]) == 0
+    assert "Yvd" in capsys.readouterr().out
