@@ -294,11 +294,14 @@ def vehicle_path(vehicle: str | Path | None = None) -> Path:
     if vehicle is None:
         return default_vehicle_path()
     p = Path(vehicle)
+    text = str(vehicle)
+    bare_name = not isinstance(vehicle, Path) and not p.suffix and "/" not in text and "\\" not in text
     if p.is_dir():
-        if not (p / VEHICLE_FILE).is_file():
+        if (p / VEHICLE_FILE).is_file():
+            return p / VEHICLE_FILE
+        if not bare_name:  # a bare name (e.g. "autolycus" run from inside assets/) is looked up as a name below
             raise VehicleFileError(f"vehicle folder {p} has no {VEHICLE_FILE}")
-        return p / VEHICLE_FILE
-    if p.exists() or isinstance(vehicle, Path) or p.suffix or len(p.parts) != 1:
+    elif p.exists() or not bare_name:
         return p
     name = str(vehicle)
     for cand in (assets_dir() / name / VEHICLE_FILE, default_vehicle_path().parent / f"{name}.toml"):

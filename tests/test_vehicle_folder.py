@@ -246,3 +246,11 @@ def test_commands_take_vehicle_name_or_path(tmp_path, capsys):
     assert "no vehicle named 'nautilus'" in capsys.readouterr().err
     assert main(["strip-theory", "--vehicle", "autolycus"]) == 0
     assert "Yvd" in capsys.readouterr().out
+
+
+def test_a_bare_name_is_a_name_even_beside_a_folder_of_that_name(tmp_path, monkeypatch):
+    (tmp_path / "autolycus").mkdir()  # e.g. running from inside assets/, where autolycus/ holds the model card
+    monkeypatch.chdir(tmp_path)
+    assert load_vehicle("autolycus").path == default_vehicle_path()
+    with pytest.raises(VehicleFileError, match=r"has no vehicle.toml"):
+        load_vehicle("./autolycus")
