@@ -276,7 +276,10 @@ def test_demo_diagnosis_quick(tmp_path, capsys):
     nt = s["narrow_turn_table_5_2"]
     assert nt["real_steady_yaw_rate_deg_s"] < -8.0 and nt["cannot_decide"] and nt["supports"]
     assert (tmp_path / "narrow_turn" / "assessment.md").is_file()
-    assert (tmp_path / "truth" / "truth.json").is_file() and not list((tmp_path / "campaign").glob("truth*"))
+    # the campaign comes from the independent truth model; its truth sits apart, the sidecars hold only ballast
+    assert (tmp_path / "campaign" / "truth" / "truth.json").is_file()
+    assert not any("initial_state" in p.read_text() for p in (tmp_path / "campaign").rglob("*.json")
+                   if "truth" not in p.parts)
     assert (tmp_path / "synthetic" / "report.md").is_file() and (tmp_path / "thesis_descent" / "diagnosis.json").is_file()
     assert "named: buoyancy_depth" in capsys.readouterr().out
     if syn["holdout_nrmse_reduction"] < 0.5:  # measured 48 % (quick: 2 maneuvers; psi on depth_steps 1.9x worse)
