@@ -285,3 +285,26 @@ def test_demo_diagnosis_quick(tmp_path, capsys):
     if syn["holdout_nrmse_reduction"] < 0.5:  # measured 48 % (quick: 2 maneuvers; psi on depth_steps 1.9x worse)
         pytest.xfail(f"held-out NRMSE reduction {syn['holdout_nrmse_reduction']:.0%} < 50 % on the quick demo "
                      f"campaign; headline: {syn['headline']}")
+
+
+def test_threaded_batches_equal_one_thread(monkeypatch):
+    """Worker threads (AUTOLYCUS_THREADS) change how jobs are batched, not what they return."""
+    from autolycus_mj.identification._src.batch import default_threads
+    from autolycus_mj.identification._src.reconstruction import load_thesis_descent
+
+    rec = load_thesis_descent()
+    c = Evaluator([prepare(rec, 0.01, segment=20.0)]).vehicle.coefficients("final")
+    jobs = [Job(0, c.replace(Zww=-250.0 * (1 + 0.01 * k)), Effects()) for k in range(64)]
+    out = {}
+    for n in (1, 2):
+        ev = Evaluator([prepare(rec, 0.01, segment=20.0)], threads=n)
+        out[n] = ev.run(jobs)
+        assert ev.vehicle_steps > 0
+    for a, b in zip(out[1], out[2], strict=True):
+        np.testing.assert_array_equal(a, b)
+    assert not np.array_equal(out[1][0], out[1][-1])
+    monkeypatch.setenv("AUTOLYCUS_THREADS", "many")
+    with pytest.raises(ValueError, match="AUTOLYCUS_THREADS"):
+        default_threads()
+    monkeypatch.setenv("AUTOLYCUS_THREADS", "auto")
+    assert default_threads() >= 1

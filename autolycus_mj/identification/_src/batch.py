@@ -37,22 +37,25 @@ MIN_SPLIT = 48  # a batch of at least this many jobs is split over the worker th
 
 
 def default_threads() -> int:
-    """Worker threads for batched simulation: ``AUTOLYCUS_THREADS`` or the CPUs this process may use (at most
-    8). The stepping loop runs in C without the GIL, so separate batches run in parallel."""
-    env = os.environ.get("AUTOLYCUS_THREADS")
+    """Worker threads for batched simulation: ``AUTOLYCUS_THREADS`` (``auto``: the CPUs this process may use,
+    at most 8), default 1. The stepping loop runs in C without the GIL, so separate batches can run in
+    parallel; not the default because it was never measured faster here (on this loaded 2-core machine 256
+    jobs took 6.3 s on 2 threads against 4.4 s on 1)."""
+    env = os.environ.get("AUTOLYCUS_THREADS", "1")
+    if env == "auto":
+        try:
+            return max(1, min(len(os.sched_getaffinity(0)), 8))
+        except (AttributeError, OSError):
+            return max(1, min(os.cpu_count() or 1, 8))
     if env:
         try:
             n = int(env)
         except ValueError:
-            raise ValueError(f"AUTOLYCUS_THREADS={env!r}: expected a whole number of threads") from None
+            raise ValueError(f"AUTOLYCUS_THREADS={env!r}: expected a whole number of threads or 'auto'") from None
         if n < 1:
             raise ValueError(f"AUTOLYCUS_THREADS={env!r}: expected at least 1")
         return n
-    try:
-        n = len(os.sched_getaffinity(0))
-    except (AttributeError, OSError):
-        n = os.cpu_count() or 1
-    return max(1, min(n, 8))
+    return 1
 _CACHE: dict[tuple[int, float, int, int], Simulator] = {}
 _CACHE_MAX = 48
 _CACHE_LOCK = threading.Lock()
