@@ -148,6 +148,14 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         if n not in POLICIES and n not in paths:
             get_policy(n, env_id)  # raises with the list of known names
     env_kwargs = _parse_env_kwargs(args.env_kwarg or [])
+    vehicle = None
+    if args.vehicle is not None:  # NAME | PATH: checked here, loaded by each env and given to the controllers
+        from .vehicle import load_vehicle
+
+        if "vehicle" in env_kwargs:
+            raise ValueError("--vehicle and --env-kwarg vehicle=... both give the vehicle: give one")
+        vehicle = str(load_vehicle(args.vehicle).path)
+        env_kwargs["vehicle"] = vehicle
     env_kwargs["randomize"] = bool(args.randomize and args.plant is None)
     if args.plant is not None:  # the vehicle of a truth file / diagnosis.json (envs/plant.py)
         from .envs.plant import plant_env_kwargs
@@ -166,7 +174,9 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     results: dict[str, list[dict[str, Any]]] = {}
     summaries: dict[str, dict[str, Any]] = {}
     for n in names:
-        kw = {"seed": args.seed} if n == "random" else {}
+        kw: dict[str, Any] = {"seed": args.seed} if n == "random" else {}
+        if vehicle is not None:
+            kw["vehicle"] = vehicle  # the controllers' thrust limits from the same vehicle
         policy = load_policy(n, env_id) if n in paths else get_policy(n, env_id, **kw)
         eps = evaluate_policy(env_id, policy, episodes=args.episodes, seed=args.seed, env_kwargs=env_kwargs, record=1)
         results[n] = eps
@@ -232,6 +242,9 @@ def register_evaluate(subparsers: argparse._SubParsersAction) -> None:
                    "1 unless --obs-noise; envs/plant.py), e.g. one a controller was not trained on")
     p.add_argument("--obs-noise", type=float, help="sensor-noise scale (x the documented std)")
     p.add_argument("--coefficients", help="coefficient set: final (default) or strip")
+    p.add_argument("--vehicle", metavar="NAME|PATH",
+                   help="vehicle: a name (assets/NAME/), a vehicle file or a folder holding vehicle.toml (default: "
+                   "autolycus); the registered controllers get its thrust limits")
     p.add_argument("--env-kwarg", action="append", metavar="KEY=VALUE",
                    help="extra env keyword argument (VALUE parsed as JSON), repeatable")
     p.add_argument("--json", type=Path, metavar="FILE", help="write summaries and per-episode metrics as JSON")

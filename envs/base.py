@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
+from pathlib import Path
 from typing import Any, ClassVar
 
 import gymnasium as gym
@@ -156,7 +157,7 @@ class TaskCore:
         effort_weight: float = 0.05,
         alive_reward: float = 1.0,
         termination_penalty: float = 100.0,
-        vehicle: Vehicle | None = None,
+        vehicle: Vehicle | str | Path | None = None,
         actuation: str = "symmetric",
         plant: str | Plant | None = None,
         plant_sha256: str | None = None,
@@ -184,7 +185,8 @@ class TaskCore:
         if obs_noise is not None and not (np.isfinite(obs_noise) and obs_noise >= 0):
             raise ValueError(f"obs_noise must be None or a finite number >= 0, got {obs_noise}")
         self.n = int(n)
-        self.vehicle = vehicle if vehicle is not None else load_vehicle()
+        # a Vehicle, or a vehicle NAME | PATH (load_vehicle: a name, a vehicle file or a folder; JSON-safe env kwarg)
+        self.vehicle = vehicle if isinstance(vehicle, Vehicle) else load_vehicle(vehicle)
         # a plant file (envs/plant.py) gives coefficients, effects, ballast and (plant_randomize) effect ranges
         coef, eff, ballast, self.effect_ranges, self.plant = task_vehicle(
             self.vehicle, plant=plant, plant_sha256=plant_sha256, plant_randomize=plant_randomize,

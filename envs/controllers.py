@@ -521,8 +521,15 @@ def thrust_limits_for(
 
 
 def _with_limits(env_id: str, kw: dict[str, Any]) -> dict[str, Any]:
+    """``kw`` with the env's thrust limits (of ``vehicle=``, a Vehicle or NAME | PATH, default the default file)."""
+    kw = dict(kw)
+    vehicle = kw.pop("vehicle", None)
     if "thrust_limits" not in kw:
-        kw = {**kw, "thrust_limits": thrust_limits_for(env_id)}
+        if vehicle is not None and not hasattr(vehicle, "thrust_limits"):
+            from autolycus_mj.vehicle import load_vehicle
+
+            vehicle = load_vehicle(vehicle)
+        kw["thrust_limits"] = thrust_limits_for(env_id, vehicle=vehicle)
     return kw
 
 
@@ -541,8 +548,8 @@ POLICIES: dict[str, PolicyFactory] = {
     "los": _pid,  # on Autolycus-Waypoint-v1: line-of-sight guidance + PID (the same as "pid" there)
     "thesis": lambda env_id, **kw: ThesisDepthControl(obs_names_for(env_id), **_with_limits(env_id, kw)),
     "thesis-bangbang": lambda env_id, **kw: ThesisDepthPitchControl(obs_names_for(env_id), **_with_limits(env_id, kw)),
-    "random": lambda env_id, seed=None, **kw: RandomPolicy(seed),
-    "zero": lambda env_id, **kw: ZeroPolicy(),
+    "random": lambda env_id, seed=None, vehicle=None, **kw: RandomPolicy(seed),
+    "zero": lambda env_id, vehicle=None, **kw: ZeroPolicy(),
 }
 
 

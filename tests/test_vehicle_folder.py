@@ -254,3 +254,25 @@ def test_a_bare_name_is_a_name_even_beside_a_folder_of_that_name(tmp_path, monke
     assert load_vehicle("autolycus").path == default_vehicle_path()
     with pytest.raises(VehicleFileError, match=r"has no vehicle.toml"):
         load_vehicle("./autolycus")
+
+
+def test_evaluate_takes_a_vehicle_and_gives_its_limits_to_the_controllers(tmp_path):
+    import gymnasium
+
+    from autolycus_mj.cli import main
+    from envs import controllers
+
+    folder = _folder(tmp_path, body="testbot")
+    p = folder / "vehicle.toml"
+    old = 'forward_thrust = { value = 0.75, unit = "N"'
+    assert old in p.read_text()
+    p.write_text(p.read_text().replace(old, 'forward_thrust = { value = 0.5, unit = "N"'))
+    limits = controllers._with_limits("Autolycus-Depth-v1", {"vehicle": str(folder)})["thrust_limits"]
+    assert limits[0][2] == 0.5 and limits[0][3] == 0.60
+    env = gymnasium.make("Autolycus-Depth-v1", vehicle=str(folder))
+    assert env.unwrapped.task.vehicle.path == p and env.unwrapped.task.thrust_forward[2] == 0.5
+    env.close()
+    out = tmp_path / "eval.json"
+    assert main(["evaluate", "--env", "Autolycus-Depth-v1", "--policy", "pid", "zero", "--episodes", "1",
+                 "--vehicle", str(folder), "--env-kwarg", "max_episode_steps=20", "--json", str(out)]) == 0
+    assert out.is_file()
