@@ -276,3 +276,21 @@ def test_evaluate_takes_a_vehicle_and_gives_its_limits_to_the_controllers(tmp_pa
     assert main(["evaluate", "--env", "Autolycus-Depth-v1", "--policy", "pid", "zero", "--episodes", "1",
                  "--vehicle", str(folder), "--env-kwarg", "max_episode_steps=20", "--json", str(out)]) == 0
     assert out.is_file()
+
+
+def test_train_takes_a_vehicle_file(tmp_path):
+    import json
+
+    from autolycus_mj.cli import main
+
+    folder = _folder(tmp_path, body="testbot")
+    f = tmp_path / "tiny.toml"
+    f.write_text('["Autolycus-Depth-v1"]\nn_envs = 2\nn_steps = 16\nbatch_size = 32\nn_epochs = 1\neval_freq = 0\n'
+                 'checkpoint_freq = 0\nenv_kwargs = { max_episode_steps = 20 }\n')
+    run = tmp_path / "run"
+    assert main(["train", "--env", "Autolycus-Depth-v1", "--config", str(f), "--timesteps", "32", "--seed", "1",
+                 "--out", str(run), "--no-progress", "--vehicle-file", str(folder)]) == 0
+    cfg = json.loads((run / "config.json").read_text())
+    assert json.dumps(cfg).count(str(folder / "vehicle.toml")) >= 1
+    assert main(["train", "--env", "Autolycus-Depth-v1", "--config", str(f), "--timesteps", "32", "--out",
+                 str(tmp_path / "run2"), "--no-progress", "--vehicle-file", "nautilus"]) != 0

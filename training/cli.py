@@ -38,6 +38,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="train on the fitted vehicle of a diagnosis.json (or a truth file), each named effect's "
                    "parameters drawn per episode from its confidence interval; replaces randomize (the file's path "
                    "and SHA-256 go into config.json and the policy's provenance; envs/plant.py)")
+    p.add_argument("--vehicle-file", metavar="NAME|PATH",
+                   help="the vehicle the task is built from: a name (assets/NAME/), a vehicle file or a folder "
+                   "holding vehicle.toml (default: autolycus; its path goes into config.json's env_kwargs). Not "
+                   "--vehicle, which names a diagnosis.json")
     p.add_argument("--missing-ci", choices=("raise", "point"), default="raise",
                    help="with --vehicle: a named parameter without a confidence interval is refused (raise, the "
                    "default) or held at its fitted value (point)")
@@ -98,6 +102,12 @@ def _train(args: argparse.Namespace) -> int:
 
         vehicle_kw, plant = plant_env_kwargs(args.vehicle, randomize_effects=True, missing_ci=args.missing_ci)
         print(f"training on the vehicle of {plant.describe()}")
+    if args.vehicle_file is not None:
+        from autolycus_mj.vehicle import load_vehicle
+
+        veh = load_vehicle(args.vehicle_file)  # refused here, naming the file, rather than in every env
+        vehicle_kw = {**(vehicle_kw or {}), "vehicle": str(veh.path)}
+        print(f"vehicle {veh.name}: {veh.path}")
     cfg = resolve_config(args.env, args.config, {"total_timesteps": args.timesteps, "seed": args.seed,
                                                  "n_envs": args.n_envs, "env_kwargs": vehicle_kw})
     out = args.out or Path("runs") / f"{args.env.lower().replace('/', '-')}-{time.strftime('%Y%m%d-%H%M%S')}"
