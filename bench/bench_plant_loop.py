@@ -28,6 +28,15 @@
 Goal (issue #11): the diagnosed PPO's mean RMS depth error on the plant at most 0.7 x the nominal PPO's, and below
 the retuned PID's. The heading half of the issue (a 0.06 m/s cross current) is not in this bench.
 
+Measured 2026-12-15 (``python bench/bench_plant_loop.py --out /tmp/h3/bench/out``, defaults: 800k PPO steps, 100
+plant episodes; 2 cores shared with other jobs, load about 3; 753 s in all: diagnosis 602 s, training 102 s): the
+diagnosis named buoyancy_depth (dB_dz 0.152 +- 0.017 N/m, z0 4.005 +- 0.123 m) and thruster_lag (tau 0.505 +- 0.016
+s). On the plant, RMS depth error: nominal PPO 0.813 +- 0.542 m, diagnosed PPO 2.805 +- 1.565 m, PID as shipped
+0.817 +- 0.585 m, PID retuned 0.815 +- 0.587 m (k_i 2.0, i_max 1.5, i_window 1.0, k_z 0.8). Goal NOT reached: the
+diagnosed PPO did not learn (validation RMS 3.07 m at 65k steps, 2.80 m at 800k); 196k-step runs on the diagnosed
+vehicle without one effect: without the compressibility 1.41 m at 65k steps, without the lag 3.17 m (effort_weight
+0.05: 3.19 m), so the depth-dependent buoyancy is what these PPO settings do not learn.
+
 All controllers here are Autolycus-Depth-v0 controllers (the shipped PPO is a v0 policy: +-1.75 N per thruster).
 Timings are wall clock on whatever machine runs this; say which, and how loaded it was.
 """
