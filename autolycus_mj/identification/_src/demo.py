@@ -43,8 +43,9 @@ def _print(title: str, s: dict[str, Any]) -> None:
         print(f"   unexplained: {s['unexplained']}")
     b, a, r = s["holdout_nrmse_before"], s["holdout_nrmse_after"], s["holdout_nrmse_reduction"]
     if b is not None:
-        print(f"   held-out NRMSE (mean over the criterion's channels) {b:.4f} -> {a:.4f} "
-              f"({'down' if r >= 0 else 'UP'} {abs(r):.0%})")
+        print(f"   held-out NRMSE {'down' if r >= 0 else 'UP'} {abs(r):.0%} (geometric mean of the per-channel "
+              f"ratios over the criterion's {len(s['holdout_nrmse_channels'] or [])} channel(s); their mean NRMSE "
+              f"{b:.4f} -> {a:.4f})")
 
 
 def demo_diagnosis(out_dir: Path, quick: bool = False) -> dict:
