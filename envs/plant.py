@@ -181,6 +181,12 @@ def _num(path: Path, key: str, v: Any) -> float:
     return float(v)
 
 
+def _vec3(path: Path, key: str, v: Any) -> np.ndarray:
+    if not (isinstance(v, list) and len(v) == 3):
+        raise PlantFileError(f"{path}: key {key!r} = {v!r} must be a list of 3 numbers")
+    return np.array([_num(path, f"{key}[{i}]", x) for i, x in enumerate(v)])
+
+
 def _mapping(path: Path, key: str, v: Any) -> Mapping[str, Any]:
     if not isinstance(v, Mapping):
         raise PlantFileError(f"{path}: key {key!r} must be a JSON object, got {type(v).__name__} {v!r}")
@@ -326,17 +332,11 @@ def _truth(path: Path, d: Mapping[str, Any], vehicle: Vehicle) -> dict[str, Any]
     if abs(m - mp.mass) > _MASS_TOL:
         raise PlantFileError(f"{path}: key 'mass.m' = {m} kg differs from the simulated vehicle's {mp.mass} kg "
                              f"({vehicle.path}); the tasks cannot simulate this plant")
-    rg = mass.get("rg")
-    if not (isinstance(rg, list) and len(rg) == 3):
-        raise PlantFileError(f"{path}: key 'mass.rg' = {rg!r} must be a list of 3 numbers")
-    rg_v = np.array([_num(path, f"mass.rg[{i}]", x) for i, x in enumerate(rg)])
+    rg_v = _vec3(path, "mass.rg", mass.get("rg"))
     if np.max(np.abs(rg_v - mp.cg)) > _CG_TOL:
         raise PlantFileError(f"{path}: key 'mass.rg' = {rg_v.tolist()} m differs from the simulated vehicle's CG "
                              f"{mp.cg.tolist()} ({vehicle.path}); give the CG difference as cg_offset instead")
-    it = mass.get("inertia_true")
-    if not (isinstance(it, list) and len(it) == 3):
-        raise PlantFileError(f"{path}: key 'mass.inertia_true' = {it!r} must be a list of 3 numbers")
-    it_v = np.array([_num(path, f"mass.inertia_true[{i}]", x) for i, x in enumerate(it)])
+    it_v = _vec3(path, "mass.inertia_true", mass.get("inertia_true"))
     ref = np.diag(mp.inertia_origin)
     if np.max(np.abs(it_v - ref) / ref) > _INERTIA_RTOL:
         raise PlantFileError(

@@ -56,6 +56,8 @@ def default_threads() -> int:
             raise ValueError(f"AUTOLYCUS_THREADS={env!r}: expected at least 1")
         return n
     return 1
+
+
 _CACHE: dict[tuple[int, float, int, int], Simulator] = {}
 _CACHE_MAX = 48
 _CACHE_LOCK = threading.Lock()

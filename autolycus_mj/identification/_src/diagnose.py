@@ -28,7 +28,7 @@ import scipy.stats
 from ...effects import EFFECT_PARAMETERS, Effects, effects_from_json
 from ...recording import Recording, atomic_write_text
 from ...vehicle import Coefficients, Vehicle, load_vehicle
-from .batch import Evaluator, Job, SimulatorFactory, prepare
+from .batch import Evaluator, SimulatorFactory, prepare
 from .common import (
     DEFAULT_NOISE,
     DOF,
@@ -44,6 +44,7 @@ from .fit import (
     HOLDOUT_HORIZON,
     START_WINDOW,
     WEAK_START_PRIOR,
+    free_run_states,
     holdout_predictions,
     init_defs,
     initial_states,
@@ -400,6 +401,14 @@ def _stats(cur: _Model, cand: _Model, name: str, crit: Criteria) -> dict[str, An
         "fraction_of_misfit_explained": frac,
         "significant": bool(pval < crit.alpha and dbic > crit.min_delta_bic and d_raw > 0),
     }
+
+
+def _material(st: Mapping[str, Any], crit: Criteria) -> bool:
+    """The practical-significance half of the acceptance test on :func:`_stats`: the candidate removes at least
+    ``min_fraction`` of the current model's excess misfit and ``min_chi2_per_sample`` of the noise variance per
+    residual."""
+    return bool(st["fraction_of_misfit_explained"] >= crit.min_fraction
+                and st["delta_chi2_noise_units"] >= crit.min_chi2_per_sample * st["n_residuals"])
 
 
 def _candidate_summary(cand: _Model, name: str) -> tuple[dict[str, float], dict[str, float | None], list[str], bool,
@@ -880,8 +889,7 @@ def diagnose(
             params_, ci, sig, excl, warns, at_bound = _candidate_summary(m, name)
             st["ci_excludes_neutral"] = excl
             st["at_bound"] = at_bound
-            material = (st["fraction_of_misfit_explained"] >= crit.min_fraction
-                        and st["delta_chi2_noise_units"] >= crit.min_chi2_per_sample * st["n_residuals"])
+            material = _material(st, crit)
             generalises = st["holdout_improvement"] >= crit.min_holdout_improvement or not veto
             ok = st["significant"] and excl and material and not at_bound and generalises
             reason = None
@@ -988,8 +996,7 @@ def diagnose(
                 continue
             red_m = _Model(sp, pr_r, res, [e for e in current.effects if e != nm])
             st = _stats(red_m, current, nm, crit)
-            keep = (st["significant"] and st["fraction_of_misfit_explained"] >= crit.min_fraction
-                    and st["delta_chi2_noise_units"] >= crit.min_chi2_per_sample * st["n_residuals"])
+            keep = st["significant"] and _material(st, crit)
             log(f"backward elimination: without {nm} chi2 +{st['delta_chi2_noise_units']:.0f} "
                 f"(fraction {st['fraction_of_misfit_explained']:.2f}, p {st['p_value']:.2g}) -> "
                 f"{'kept' if keep else 'dropped'}")
@@ -1060,7 +1067,7 @@ def diagnose(
         "segment_s": segment,
         "dt": dt,
     }
-    final_free = _free_run(ev, fit_idx, c1, e1, initial_states(current.space, current.result.x, ev))
+    final_free = free_run_states(ev, fit_idx, c1, e1, initial_states(current.space, current.result.x, ev))
     unexplained = _unexplained(ev, current, final_free, crit)
     # --- issue #9 item 4: propose a missing term beyond the library (autolycus_mj/identification/_src/terms.py) ---
     proposed: list[dict[str, Any]] = []
@@ -1079,7 +1086,7 @@ def diagnose(
     )
     diag._plots = {"ev": ev, "fit_idx": fit_idx, "hold_idx": hold_idx, "before": free_before, "after": free_after,
                    "baseline_model": baseline, "final_model": current, "windows": windows,
-                   "fit_before": _free_run(ev, fit_idx, c0, e0, initial_states(space0, res0.x, ev)),
+                   "fit_before": free_run_states(ev, fit_idx, c0, e0, initial_states(space0, res0.x, ev)),
                    "fit_after": final_free}
     log(f"done: {diag.named}; unexplained {[u['dof'] for u in unexplained]}")
     if out_dir is not None:
@@ -1147,13 +1154,3 @@ def _nrmse_summary(ev: Evaluator, hold_idx: Sequence[int], windows: dict[int, tu
         "reduction": (1 - gm) if gm is not None else None,
         "reduction_of_mean": (1 - a / b) if (a is not None and b) else None,
     }
-
-
-def _free_run(ev: Evaluator, idx: Sequence[int], c: Coefficients, e: Effects,
-              x0: dict[int, np.ndarray] | None = None) -> dict[int, np.ndarray | None]:
-    """Free-run (no anchors) simulations from the initial states ``x0`` (rec -> (12,); else the recording's
-    measured start)."""
-    x0 = x0 or {}
-    jobs = [Job(i, c, e, x0[i][:6] if i in x0 else None, x0[i][6:] if i in x0 else None, anchor=False)
-            for i in idx]
-    return dict(zip(idx, ev.run(jobs), strict=True))

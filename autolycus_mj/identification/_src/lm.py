@@ -176,9 +176,6 @@ class LMResult:
     tag: object = None
 
 
-JACOBIAN_REFRESH = 1  # see levenberg_marquardt(refresh=)
-
-
 def levenberg_marquardt(
     problem: Problem,
     x0: np.ndarray,
@@ -190,19 +187,12 @@ def levenberg_marquardt(
     ftol: float = 1e-4,
     xtol: float = 1e-4,
     tag: object = None,
-    refresh: int | None = None,
 ) -> Generator[Request, list, LMResult]:
     """Projected Levenberg-Marquardt with several damping values tried per iteration (in one batch).
 
     ``prune``: after the first Jacobian, parameters whose typical change moves the residual by less than
     ``min_sensitivity`` (in sigma units, i.e. chi^2 by < min_sensitivity^2) are frozen and reported.
-    ``refresh``: the finite-difference Jacobian is recomputed every ``refresh`` iterations (and whenever no
-    step was accepted); in between it is carried by Broyden's rank-one secant update from the accepted step
-    (Madsen, Nielsen & Tingleff 2004, *Methods for non-linear least squares problems*, sec. 3.4). Default
-    :data:`JACOBIAN_REFRESH`; 1 = every iteration. The Jacobian returned (for the confidence intervals) is always
-    a fresh finite-difference one.
     """
-    refresh = JACOBIAN_REFRESH if refresh is None else max(1, int(refresh))
     sp = problem.space
     lo, hi = sp.lower, sp.upper
     x = np.clip(np.asarray(x0, dtype=float), lo, hi)
@@ -216,17 +206,13 @@ def levenberg_marquardt(
     n_iter = 0
     J = None
     msg = "maximum number of iterations"
-    age = 0  # iterations since the last finite-difference Jacobian
     for it in range(max_iter):
         n_iter = it + 1
         cols = np.flatnonzero(free)
         if cols.size == 0:
             msg = "no free parameter"
             break
-        if J is None or age >= refresh:
-            J = yield from problem.jacobian(x, r, cols)
-            age = 0
-        age += 1
+        J = yield from problem.jacobian(x, r, cols)
         if it == 0 and prune:
             typ = np.array([d.typical for d in sp.defs]) / sp.scale
             sens = np.linalg.norm(J, axis=0) * typ
@@ -269,24 +255,15 @@ def levenberg_marquardt(
             if costs[b] < cost:
                 step = np.max(np.abs(xs[b] - x))
                 rel = (cost - costs[b]) / max(cost, 1e-300)
-                dx = xs[b] - x
-                if refresh > 1 and float(dx @ dx) > 0:  # Broyden: J dx matches the observed change
-                    J = J + np.outer(rs[b] - r - J @ dx, dx) / float(dx @ dx)
                 x, r, cost = xs[b], rs[b], costs[b]
                 lam = max(lams[b] / 2.0, 1e-7)
                 accepted = True
                 break
             lam *= 25.0
         if not accepted:
-            if age > 1:  # the carried Jacobian may be what failed: retry with a fresh one
-                J, age = None, 0
-                continue
             msg = "converged (no further decrease)"
             break
         if rel < ftol or step < xtol:
-            if age > 1:  # converged on a carried Jacobian: confirm with a fresh one
-                J, age = None, 0
-                continue
             msg = "converged"
             break
     cols = np.flatnonzero(free)

@@ -233,7 +233,7 @@ def _evaluate(model: _Model, cand: _Model, key: str, alpha: float, criteria: Cri
     _stats counts every free term of the candidate, including those accepted in earlier rounds)."""
     import scipy.stats
 
-    from .diagnose import _stats, holdout_improvement, holdout_total
+    from .diagnose import _material, _stats, holdout_improvement, holdout_total
 
     st = _stats(model, cand, TERMS, criteria)
     k_all = max(int(st["k"]), 1)
@@ -251,8 +251,7 @@ def _evaluate(model: _Model, cand: _Model, key: str, alpha: float, criteria: Cri
     e = est_all[f"{TERMS}.{key}"]
     st["coefficient"], st["ci"] = e.value, e.ci
     excl = bool(e.fitted and math.isfinite(e.ci) and abs(e.value) > e.ci)
-    material = (st["fraction_of_misfit_explained"] >= criteria.min_fraction
-                and st["delta_chi2_noise_units"] >= criteria.min_chi2_per_sample * st["n_residuals"])
+    material = _material(st, criteria)
     generalises = st["holdout_improvement"] >= criteria.min_holdout_improvement or not veto
     reason = None
     if not st["significant"]:
