@@ -79,6 +79,9 @@ DEFAULTS: dict[str, Any] = {
     # start from this PPO policy's weights and observation statistics instead of a fresh network (a name or path
     # as training.policies.load_policy takes: "ppo" = the shipped policy of the env id, a run folder, a NAME.json)
     "init_policy": None,
+    # a residual policy: the network's action added to a classical controller's ({base = "los", scale = 1.0};
+    # training/residual.py); None: plain PPO
+    "residual": None,
 }
 
 POLICY_KWARGS_KEYS = ("net_arch", "activation_fn", "log_std_init", "ortho_init")
@@ -126,6 +129,7 @@ class TrainConfig:
     env_kwargs: dict[str, Any]
     eval_env_kwargs: dict[str, Any]
     init_policy: str | None = None
+    residual: dict[str, Any] | None = None
     sources: tuple[str, ...] = ()
     # the vehicle trained on (storage.vehicle_record of env_kwargs["vehicle"]: name, resolved path, SHA-256 of the
     # vehicle file, thruster names), filled in by train(); not a user key: a config file cannot set it
@@ -273,6 +277,13 @@ def _validate(v: dict[str, Any], where: str) -> None:
             raise bad(key, "must be a table of keyword arguments for the environment")
     if v["init_policy"] is not None and not (isinstance(v["init_policy"], str) and v["init_policy"].strip()):
         raise bad("init_policy", "must be a policy name or path (e.g. \"ppo\", a run folder, a NAME.json) or absent")
+    if v["residual"] is not None:
+        from .residual import check_residual  # standard library only
+
+        try:
+            v["residual"] = check_residual(v["residual"], where)
+        except ValueError as exc:
+            raise ConfigError(str(exc)) from exc
 
 
 def __getattr__(name: str) -> Any:

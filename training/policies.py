@@ -212,6 +212,12 @@ def _from_spec(
                 "or, to run it on this one on purpose, pass --allow-other-vehicle (load_policy(..., "
                 "allow_other_vehicle=True); its observation and action spaces must still fit)")
     _check_spaces(policy.observation_space, policy.action_space, env_id, where, target)
+    if spec["_residual"] is not None:  # a correction to a classical controller, built from code (residual.py)
+        from .residual import ResidualPredictor, make_base
+
+        base = make_base(spec["_residual"], env_id, target["path"])
+        return ResidualPredictor(policy, residual=spec["_residual"], base=base, env_id=env_id, source=where,
+                                 vehicle=trained, **(spec["_obs_stats"] or {}))
     return PPOPredictor(policy, env_id=env_id, source=where, vehicle=trained, **(spec["_obs_stats"] or {}))
 
 

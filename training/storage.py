@@ -70,6 +70,9 @@ __all__ = [
 
 FORMAT = "autolycus-mj-policy"
 FORMAT_VERSION = 1
+# version 2: a residual policy (the spec's "residual" key, training/residual.py); version-1 readers refuse it
+# instead of running its network without the classical controller it corrects
+FORMAT_VERSIONS = (1, 2)
 WEIGHTS_SUFFIX = ".safetensors"
 SPEC_SUFFIX = ".json"
 LEGACY_SUFFIXES = (".zip", ".pkl", ".pickle", ".pth", ".pt")
@@ -302,10 +305,15 @@ def save_policy(
     obs_normalization: Mapping[str, Any] | None = None,
     reward_normalization: Mapping[str, Any] | None = None,
     provenance: Mapping[str, Any] | None = None,
+    residual: Mapping[str, Any] | None = None,
 ) -> dict[str, Any]:
     """Write ``policy`` (an SB3 ActorCriticPolicy) as ``<stem>.safetensors`` + ``<stem>.json``, each atomically,
     weights first (the spec records their hash, so a write killed between the two leaves a pair the loader
-    refuses). Returns the spec."""
+    refuses). Returns the spec. ``residual``: the policy's action is a correction to a classical controller's
+    (``{base, scale}``, training/residual.py), recorded as the spec's ``residual`` (format_version 2)."""
+    from .residual import check_residual
+
+    residual = check_residual(residual, f"policy {path}")
     from safetensors.torch import save_file
 
     spec_path, weights_path = spec_paths(path)
@@ -315,9 +323,10 @@ def save_policy(
         save_file(tensors, str(tmp), metadata={"format": FORMAT, "env_id": env_id})
     spec = {
         "format": FORMAT,
-        "format_version": FORMAT_VERSION,
+        "format_version": FORMAT_VERSION if residual is None else 2,
         "env_id": env_id,
         "algorithm": "PPO",
+        **({} if residual is None else {"residual": residual}),
         "policy": arch,
         "observation_space": space_to_json(policy.observation_space),
         "action_space": space_to_json(policy.action_space),
@@ -388,9 +397,19 @@ def read_spec(spec_path: str | Path) -> dict[str, Any]:
     if not isinstance(spec, dict) or spec.get("format") != FORMAT:
         got = spec.get("format") if isinstance(spec, dict) else type(spec).__name__
         raise PolicyLoadError(f"{where} is not a policy spec (format {got!r}, expected {FORMAT!r})")
-    if spec.get("format_version") != FORMAT_VERSION:
-        raise PolicyLoadError(f"{where}: format_version {spec.get('format_version')!r} is not supported "
-                              f"(this version reads {FORMAT_VERSION})")
+    version = spec.get("format_version")
+    if version not in FORMAT_VERSIONS or isinstance(version, bool):
+        raise PolicyLoadError(f"{where}: format_version {version!r} is not supported "
+                              f"(this version reads {', '.join(map(str, FORMAT_VERSIONS))})")
+    if ("residual" in spec) != (version == 2):
+        raise PolicyLoadError(f"{where}: a 'residual' key needs format_version 2, and version 2 needs it "
+                              f"(format_version {version!r}, residual {spec.get('residual')!r})")
+    from .residual import check_residual
+
+    try:
+        spec["_residual"] = check_residual(spec.get("residual"), where)
+    except ValueError as exc:
+        raise PolicyLoadError(str(exc)) from exc
     if not isinstance(spec.get("env_id"), str):
         raise PolicyLoadError(f"{where}: env_id must be a string, got {spec.get('env_id')!r}")
     spec["policy"] = _check_arch(spec.get("policy"), where)

@@ -84,7 +84,7 @@ def _save_policy(model: Any, path: Path, cfg: TrainConfig, kind: str) -> None:
         "config": cfg.to_dict(),
     }
     storage.save_policy(model.policy, path, env_id=cfg.env_id, obs_normalization=obs_stats,
-                        reward_normalization=rew_stats, provenance=provenance)
+                        reward_normalization=rew_stats, provenance=provenance, residual=cfg.residual)
 
 
 def space_summary(space: Any) -> dict[str, Any]:
@@ -210,7 +210,13 @@ def default_evaluator(cfg: TrainConfig, seeds: Sequence[int]) -> Callable[[Any],
     runner: list[Any] = []  # built at the first evaluation
 
     def evaluate(model: Any) -> dict[str, Any]:
-        predictor = PPOPredictor.from_model(model, model.get_vec_normalize_env(), env_id=cfg.env_id)
+        if cfg.residual is not None:  # the network's action corrects a classical controller's (residual.py)
+            from .residual import ResidualPredictor
+
+            predictor = ResidualPredictor.from_model(model, model.get_vec_normalize_env(), env_id=cfg.env_id,
+                                                     residual=cfg.residual, vehicle=env_kwargs.get("vehicle"))
+        else:
+            predictor = PPOPredictor.from_model(model, model.get_vec_normalize_env(), env_id=cfg.env_id)
         if not runner:
             from .evaluation import BatchedEvaluator
 
@@ -243,6 +249,9 @@ def warm_start(model: Any, vecnorm: Any, cfg: TrainConfig) -> dict[str, Any]:
     if not isinstance(pred, PPOPredictor):
         raise ConfigError(f"init_policy {name!r} is a classical controller ({type(pred).__name__}), not a PPO "
                           "policy whose weights can start a training")
+    if getattr(pred, "residual", None) != cfg.residual:
+        raise ConfigError(f"init_policy {name!r} has residual {getattr(pred, 'residual', None)!r}, this config "
+                          f"{cfg.residual!r}: its weights would output another kind of action")
     src = Path(pred.source)
     spec = storage.read_spec(src)
     want, got = storage.policy_arch(model.policy), storage.policy_arch(pred.policy)
@@ -355,6 +364,11 @@ def _train_locked(
     t0 = time.perf_counter()  # the training clock: env construction, model set-up, rollouts, updates, evaluations
     started = time.strftime("%Y-%m-%dT%H:%M:%S%z")
     venv = make_sb3_vec_env(cfg.env_id, cfg.n_envs, cfg.env_kwargs, seed=seed, lean=True)
+    if cfg.residual is not None:  # PPO's actions are added to a classical controller's (residual.py)
+        from .residual import ResidualVecEnv, make_base
+
+        venv = ResidualVecEnv(venv, make_base(cfg.residual, cfg.env_id, cfg.env_kwargs.get("vehicle")),
+                              cfg.residual["scale"])
     try:
         norm = cfg.normalize
         vecnorm = None
@@ -377,6 +391,10 @@ def _train_locked(
             policy_kwargs=pk, seed=seed, device="cpu", verbose=0,
         )
 
+        if cfg.residual is not None:  # a residual policy starts as its base controller: zero action layer
+            from .residual import zero_action_head
+
+            zero_action_head(model.policy)
         init = warm_start(model, vecnorm, cfg) if cfg.init_policy is not None else None
         if init is not None and verbose:
             print(f"starting from {init['name']} ({init['spec']}): weights and observation statistics", flush=True)
