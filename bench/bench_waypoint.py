@@ -2,10 +2,13 @@
 
     python bench/bench_waypoint.py                  # train with training/hyperparams.toml, then compare
     python bench/bench_waypoint.py --use-shipped    # no training: the shipped training/policies/waypoint_ppo.*
+    python bench/bench_waypoint.py --policy RUN     # no training: a saved run folder or NAME.json
     python bench/bench_waypoint.py --export         # also write the trained policy to training/policies/
     python bench/bench_waypoint.py --json out/bench_waypoint.json
 
-The policy the packaged table trains is a *residual* on LOS+PID (training/residual.py): its action is added to the
+The trained policy is the run's best periodic evaluation (validation routes ``EVAL_SEED_BASE + k``, by mean
+return; the final policy is evaluated beside it), exported with ``--export``. The policy the packaged table trains
+is a *residual* on LOS+PID (training/residual.py): its action is added to the
 ``los`` controller's. Both controllers run on the same 100 held-out routes (seeds ``TEST_SEED_BASE + k``, never
 used in training or in its periodic evaluation; ``randomize=True``: coefficients, ballast, thrust gains and sensor
 noise drawn per route), so the comparison is paired. Reported per controller: the task's ERROR_KEY metric first
@@ -126,6 +129,7 @@ def table(s: dict[str, dict[str, Any]]) -> str:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--use-shipped", action="store_true", help="evaluate the shipped policy (no training)")
+    ap.add_argument("--policy", help="evaluate this saved policy (a run folder or NAME.json; no training)")
     ap.add_argument("--episodes", type=int, default=100, help="held-out routes (default 100)")
     ap.add_argument("--timesteps", type=int, help="override total_timesteps")
     ap.add_argument("--seed", type=int, default=1, help="training seed (default 1)")
@@ -140,9 +144,10 @@ def main() -> int:
 
     report: dict[str, Any] = {"env_id": ENV_ID, "machine": platform.platform(), "cpu_count": os.cpu_count(),
                               "python": sys.version.split()[0]}
-    if args.use_shipped:
-        predictor = load_policy("ppo", ENV_ID)
-        report["policy"] = "shipped"
+    final = None  # the run's final policy, when the best periodic evaluation is the one selected
+    if args.use_shipped or args.policy:
+        predictor = load_policy(args.policy or "ppo", ENV_ID)
+        report["policy"] = args.policy or "shipped"
     else:
         from autolycus_mj.training.train import train
 
@@ -153,10 +158,19 @@ def main() -> int:
         meta = result.metadata
         report |= {"train_wall_s": meta["wall_time_s"], "timesteps": meta["timesteps"], "seed": meta["seed"],
                    "residual": cfg.residual, "eval_history": meta["eval"]["history"], "policy": str(args.out)}
-        predictor = load_policy(str(args.out), ENV_ID)  # the saved files, as a user loads them
+        # the trained policy: the run's best periodic evaluation (validation seeds EVAL_SEED_BASE + k, by mean
+        # return), else its final policy; the saved files, loaded as a user loads them
+        best = args.out / "checkpoints" / "best.json"
+        chosen = best if best.is_file() else args.out
+        best_at = (meta["eval"]["best"] or {}).get("timesteps") if best.is_file() else None
+        report |= {"chosen": str(chosen), "chosen_at_timesteps": best_at,
+                   "chosen_at_wall_s": (meta["eval"]["best"] or {}).get("wall_time_s") if best_at else None}
+        predictor = load_policy(str(chosen), ENV_ID)
+        if chosen != args.out:
+            final = load_policy(str(args.out), ENV_ID)
         if args.export:
             dest = Path(__file__).resolve().parents[1] / "training" / "policies" / STEM
-            export_policy(args.out, dest, ENV_ID, overwrite=True)
+            export_policy(chosen, dest, ENV_ID, overwrite=True)
             report["exported"] = str(dest)
             print(f"exported {dest}.json + .safetensors", flush=True)
     print(f"policy: {predictor!r}", flush=True)
@@ -165,14 +179,24 @@ def main() -> int:
     t = time.perf_counter()
     eps = {"ppo": evaluate_routes(predictor, seeds, env_kwargs),
            "los": evaluate_routes(load_policy("los", ENV_ID), seeds, env_kwargs)}
+    if final is not None:
+        eps["ppo_final"] = evaluate_routes(final, seeds, env_kwargs)
     report["eval_wall_s"] = round(time.perf_counter() - t, 1)
     s = {name: summary(e) for name, e in eps.items()}
     p = paired(eps["ppo"], eps["los"])
     report |= {"seeds": f"{TEST_SEED_BASE} + k, k < {args.episodes}", "env_kwargs": env_kwargs, "summary": s,
                "paired_ppo_minus_los": p}
+    if final is not None:
+        report["paired_final_minus_los"] = paired(eps["ppo_final"], eps["los"])
     print(f"\n{ENV_ID}, {args.episodes} held-out routes ({report['seeds']}, randomize=True), PPO ({predictor!r}) vs "
-          "LOS+PID:")
-    print(table({"PPO": s["ppo"], "LOS+PID": s["los"]}))
+          "LOS+PID" + (" (and the run's final policy, not the one selected)" if final is not None else "") + ":")
+    cols = {"PPO": s["ppo"], "LOS+PID": s["los"]}
+    if final is not None:
+        cols["PPO final"] = s["ppo_final"]
+    print(table(cols))
+    if final is not None:
+        q = report["paired_final_minus_los"]
+        print(f"paired PPO final - LOS: cross-track RMS {q['rms_diff_m']:+.4f} +- {q['rms_diff_sem_m']:.4f} m")
     print(f"paired PPO - LOS: cross-track RMS {p['rms_diff_m']:+.4f} +- {p['rms_diff_sem_m']:.4f} m (PPO better on "
           f"{p['ppo_better_fraction']:.0%} of routes); time to finish {p['time_diff_s_both_finished']:+.1f} s "
           f"({p['both_finished']} routes both finished); effort {p['effort_diff_Ns']:+.1f} N s")
@@ -181,6 +205,9 @@ def main() -> int:
     report["beats_los"] = bool(beats)
     if "train_wall_s" in report:
         report["within_time_budget"] = report["train_wall_s"] <= TIME_BUDGET_S
+        if report.get("chosen_at_timesteps"):
+            print(f"selected: the best periodic evaluation, at {report['chosen_at_timesteps']} steps "
+                  f"({report['chosen_at_wall_s']:.1f} s into training)")
         print(f"training: {report['timesteps']} steps in {report['train_wall_s']:.1f} s wall (budget "
               f"{TIME_BUDGET_S:.0f} s); load average before {tuple(round(x, 2) for x in report['load_before'])}, "
               f"after {tuple(round(x, 2) for x in report['load_after'])}; {os.cpu_count()} CPUs")

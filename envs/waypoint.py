@@ -208,8 +208,8 @@ class WaypointEnv(AutolycusEnv):
     | 19  | waypoints left (including the current one)                 | `waypoints_left`    | -    |
 
     The position comes from a navigation fix and carries no noise; the other channels are noisy as in
-    `Autolycus-Depth-v1` (`obs_noise`, `randomize`). A leg runs from the point where the last waypoint was
-    reached (the start position for the first).
+    `Autolycus-Depth-v1` (`obs_noise`, `randomize`). A leg runs from the last waypoint (the start position
+    for the first).
 
     ## Rewards
     Per step, each term in `info`: *reward_progress* = `progress_weight` x (reduction of the distance to go) /
@@ -245,8 +245,16 @@ class WaypointEnv(AutolycusEnv):
     (`autolycus_mj.envs.waypoint.WaypointVectorEnv`). Baseline: `get_policy("los", "Autolycus-Waypoint-v1")`
     (line-of-sight guidance + the cascaded PIDs, `autolycus_mj.envs.controllers.LOSWaypoint`).
 
+    Trained policy: `load_policy("ppo", "Autolycus-Waypoint-v1")` (`training/policies/waypoint_ppo.*`) is a
+    **residual on LOS+PID**, not a policy on its own: its action is clip(LOS+PID's action + the network's
+    action x [1, 1, 0, 0], -1, 1) -- the network corrects the port and stbd thrusters, depth and pitch stay
+    LOS+PID's. The LOS+PID part runs from code (`autolycus_mj.training.residual`); the files hold the network
+    and its spec (`"residual": {"base": "los", ...}`). Trained by `autolycus-mj train --env
+    Autolycus-Waypoint-v1` (hyperparams.toml), compared by `python bench/bench_waypoint.py`.
+
     ## Version History
-    * v1: initial version (thrust limits as measured, like `Autolycus-Depth-v1`). No trained policy yet.
+    * v1: initial version (thrust limits as measured, like `Autolycus-Depth-v1`); a residual PPO policy on
+      LOS+PID shipped 2026-12-15.
     """
 
     task_cls = WaypointTask

@@ -95,6 +95,10 @@ def test_shipped_policy_loads_and_acts_within_the_action_space():
     venv.close()
     spec = json.loads(SHIPPED_SPEC.read_text())
     assert spec["format_version"] == 2 and spec["residual"]["base"] == "los" and spec["env_id"] == WP
+    # registered for `autolycus-mj evaluate --policy ppo`: the same predictor
+    from autolycus_mj.envs.controllers import get_policy
+
+    np.testing.assert_array_equal(np.stack(_rollout_actions(get_policy("ppo", WP), steps=10)), acts[:10])
 
 
 @needs_shipped
@@ -116,6 +120,10 @@ def test_shipped_policy_with_zero_network_output_is_los_pid():
     for a, b in zip(zeroed, los, strict=True):
         np.testing.assert_array_equal(a, b)
     assert max(np.abs(a - b).max() for a, b in zip(trained, los, strict=True)) > 1e-3  # the residual acts
+    # on the horizontal thrusters only (scale [1, 1, 0, 0]): fore and aft are LOS+PID's exactly
+    assert pred.scale == [1.0, 1.0, 0.0, 0.0]
+    for a, b in zip(trained, los, strict=True):
+        np.testing.assert_array_equal(a[:, 2:], b[:, 2:])
 
 
 # ------------------------------------------------------------------------------------------ residual mechanics
@@ -210,7 +218,8 @@ def test_training_wrapper_sends_the_predictors_actions():
 
 def test_config_residual_key():
     cfg = resolve_config(WP)
-    assert cfg.residual == {"base": "los", "scale": 1.0}  # the packaged table trains a residual on LOS+PID
+    # the packaged table trains a residual on LOS+PID, on the horizontal thrusters
+    assert cfg.residual == {"base": "los", "scale": [1.0, 1.0, 0.0, 0.0]}
     assert cfg.env_kwargs["randomize"] is True
     assert cfg.with_overrides(residual=False).residual is None
     with pytest.raises(ConfigError, match=r"residual.scale' = 3"):

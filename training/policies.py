@@ -31,7 +31,9 @@ __all__ = ["SHIPPED", "SHIPPED_DIR", "PPOPredictor", "PolicyLoadError", "export_
 
 SHIPPED_DIR = Path(__file__).with_name("policies")
 # env id -> file stem in SHIPPED_DIR: <stem>_ppo.safetensors (weights) + <stem>_ppo.json (spec, see storage.py)
-SHIPPED: dict[str, str] = {"Autolycus-Depth-v0": "depth", "Autolycus-Heading-v0": "heading"}
+SHIPPED: dict[str, str] = {"Autolycus-Depth-v0": "depth", "Autolycus-Heading-v0": "heading",
+                           # a residual on LOS+PID (training/residual.py), not a policy on its own
+                           "Autolycus-Waypoint-v1": "waypoint"}
 CLASSICAL_FALLBACK = ("pid", "thesis", "thesis-bangbang", "random")
 
 
