@@ -115,7 +115,7 @@ def zero_action_head(policy: Any) -> None:
         policy.action_net.bias.zero_()
 
 
-def _predictor_base() -> type:
+def _predictor_base() -> Any:
     from .policies import PPOPredictor
 
     return PPOPredictor
