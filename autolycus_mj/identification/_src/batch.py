@@ -310,6 +310,7 @@ class Evaluator:
         self._stat_lock = threading.Lock()
         self._sims: dict[int, Simulator] = {}
         self._m_rb: np.ndarray | None = None
+        self._pd: dict[int, tuple[Coefficients, bool]] = {}  # id -> (the coefficients, positive definite)
         self.vehicle_steps = 0
         self.batches = 0
         # recording -> a copy truncated to its first seconds (see add_init_copies)
@@ -397,7 +398,13 @@ class Evaluator:
         ok_idx = []
         m_rb = self.m_rb()
         for i, j in enumerate(jobs):
-            if _positive_definite(m_rb, j.coefficients):
+            # jobs of one parameter vector share one Coefficients object (ParamSpace.build): checked once
+            hit = self._pd.get(id(j.coefficients))
+            if hit is None or hit[0] is not j.coefficients:
+                if len(self._pd) >= 1024:
+                    self._pd.clear()
+                hit = self._pd[id(j.coefficients)] = (j.coefficients, _positive_definite(m_rb, j.coefficients))
+            if hit[1]:
                 ok_idx.append(i)
         # keep thruster dead time in separate batches (it forces the slower per-step thrust model)
         groups: dict[bool, list[int]] = {}
@@ -538,7 +545,18 @@ class Evaluator:
         with self._stat_lock:
             self.vehicle_steps += steps
             self.batches += 1
-        return [np.concatenate([raw_e[pos[v], v], raw_n[pos[v], v]], axis=1) for v in range(n)]
+        # each recording's samples gathered once for all its vehicles (whole rows of the (instant, vehicle, state)
+        # arrays; a vehicle at a time strided through them: 6 of 190 s of a profiled diagnosis)
+        out: list[np.ndarray] = [np.empty(0)] * n
+        by_rec: dict[int, list[int]] = {}
+        for v in range(n):
+            by_rec.setdefault(jobs[v].rec, []).append(v)
+        for vs in by_rec.values():
+            rows = pos[vs[0]]
+            blk = np.concatenate([raw_e[rows][:, vs], raw_n[rows][:, vs]], axis=2).transpose(1, 0, 2).copy()
+            for k, v in enumerate(vs):
+                out[v] = blk[k]  # (samples, 12), contiguous
+        return out
 
 
 def _job_invalid(job: Job) -> bool:

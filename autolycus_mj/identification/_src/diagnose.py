@@ -108,10 +108,11 @@ class Criteria:
     # the baseline is fitted from the measured starts and from starts pre-estimated on each recording's first
     # seconds (fit.estimate_starts), the better kept
     window_starts: bool = True
-    # a candidate's starts race: one whose chi^2 is still race_factor x the best start's after race_after
-    # iterations stops there (0: off)
+    # a candidate's starts race (0: off): from race_after iterations on, one whose chi^2 is still race_factor x
+    # the best of them, or whose effect parameters are within race_same (relative) of a better one's, stops there
     race_after: int = 4
     race_factor: float = 1.5
+    race_same: float = 0.05
     propose_terms: bool = True  # search free-form force terms when a residual stays unexplained (_src/terms.py)
 
 
@@ -964,6 +965,10 @@ def diagnose(
             + f"; full fits: {chosen}")
         gens = []
         fit_tags = []
+        # the starts of each candidate race (lm.Race; not the control or the null): from iteration race_after on, a
+        # start still race_factor x the best chi^2 of its candidate's starts stops, and so does one whose parameters
+        # are within race_same of a better start's of the same candidate (one basin found twice)
+        race = Race(after=crit.race_after, factor=crit.race_factor, same=crit.race_same) if crit.race_after else None
         for n in chosen:
             # the best-screened start, and a second one the linearised prediction cannot tell from it (e.g. the
             # two signs of buoyancy_depth at a single depth, where the linear prediction is the same)
@@ -977,13 +982,12 @@ def diagnose(
             if n in chosen[:2]:
                 ks += [k for k, (nm, _, _, _) in enumerate(tags) if nm == n and fresh[k] and k not in ks
                        and effect_start[k] == effect_start[pred_best[n][1]]][:1]
-            # the starts of one candidate race (lm.Race): one still 1.5x the best's chi^2 after 4 iterations stops
-            race = Race(after=crit.race_after, factor=crit.race_factor) if len(ks) > 1 and crit.race_after else None
             for k in ks:
                 name, si, sp, pr = tags[k]
+                track = np.array([i for i, d in enumerate(sp.defs) if d.kind == "effect" and d.effect == name], int)
                 gens.append(levenberg_marquardt(pr, np.zeros(len(sp)), max_iter=max_iter, min_sensitivity=0.3,
-                                                free=_candidate_free(sp, crit),
-                                                tag=(name, si), race=race))
+                                                free=_candidate_free(sp, crit), tag=(name, si), race=race,
+                                                race_group=name, race_track=track))
                 fit_tags.append(tags[k])
         # the control: the current model itself refitted on for as many iterations as the candidates get, when its
         # own fit stopped at the iteration limit; each candidate must beat it, not just the current model (else a
@@ -1000,14 +1004,21 @@ def diagnose(
         # Without it a candidate wins by leaving a basin the baseline fit was stuck in (measured on a clean
         # campaign: baseline chi^2/N 301 after 25 iterations; thrust_gain, cg_offset and current all 'explained'
         # the same 3.5e6 chi^2, which the model without any effect also reaches from the measured starts)
+        # Not while the current model is the baseline under the baseline's weights, every parameter free: the null is
+        # then the baseline's own fit from its own start, cut at max_iter (measured: the same chi^2/N to 4 digits,
+        # 2.265 and 2.265, 1.177 and 1.177, or worse where the baseline iterated further: 1.073 against 1.057)
         null = None
-        if gens and crit.null_refit and any(fresh):  # fresh starts exist only while no effect is accepted
-            sp_n = _space(coef_names, base, base, dict(cur_vals), ev, fit_idx, fresh_init, z_max, None)
+        sp_n = _space(coef_names, base, base, dict(cur_vals), ev, fit_idx, fresh_init, z_max, None)
+        as_baseline = (current is baseline and not cur_vals and np.array_equal(current.problem.w, prob0.w)
+                       and _candidate_free(sp_n, crit) is None)
+        if gens and crit.null_refit and any(fresh) and not as_baseline:  # fresh starts: only while no effect accepted
             pr_n = Problem(ev, sp_n, fit_idx)
             pr_n.w = current.problem.w.copy()
             null = (sp_n, pr_n)
             gens.append(levenberg_marquardt(pr_n, np.zeros(len(sp_n)), max_iter=max_iter, min_sensitivity=0.3,
                                             free=_candidate_free(sp_n, crit), tag="null"))
+        elif gens and crit.null_refit and any(fresh):
+            log(f"round {rnd + 1}: no null refit (it would repeat the baseline's own fit from its own start)")
         results = run_concurrently(ev, gens) if gens else []
         res_n = results.pop() if null is not None else None
         if control:

@@ -145,7 +145,7 @@ class Problem:
             plan.append((int(j), h, recs))
             jobs += self.jobs(xj, recs)
         res = yield jobs
-        J = np.zeros((self.n, len(sp)))
+        JT = np.zeros((len(sp), self.n))  # filled a column at a time: the transpose's rows are contiguous
         k = 0
         for j, h, recs in plan:
             for r in recs:
@@ -159,29 +159,71 @@ class Problem:
                     keep = np.flatnonzero(m)
                     rows, smp, col, y, inv = rows[m], smp[m], col[m], y[m], inv[m]
                     ang = np.flatnonzero(np.isin(keep, ang))
-                J[rows, j] = (self._scaled_misfit(s, smp, col, y, inv, ang) * self.w[rows] - r0[rows]) / h
-        sp_idx = list(sp.prior_idx)
+                JT[j, rows] = (self._scaled_misfit(s, smp, col, y, inv, ang) * self.w[rows] - r0[rows]) / h
+        sp_idx = {int(i): k_ for k_, i in enumerate(sp.prior_idx)}
         for j, _, _ in plan:
             if j in sp_idx:
-                k_ = sp_idx.index(j)
-                J[self.prior_rows.start + k_, j] = sp.prior_w[k_] * self.w[self.prior_rows.start + k_]
-        return J
+                k_ = sp_idx[j]
+                JT[j, self.prior_rows.start + k_] = sp.prior_w[k_] * self.w[self.prior_rows.start + k_]
+        return JT.T
 
 
 @dataclass
 class Race:
-    """The best cost so far among fits of one model from several starts (see :func:`levenberg_marquardt`)."""
+    """Fits advanced together (:func:`run_concurrently`) that compete, e.g. the starts of every candidate effect of
+    one round (see :func:`levenberg_marquardt`); fits of one ``group`` are starts of the same model. From
+    iteration ``after`` on, a fit stops (its result kept as it is):
+
+    - when its cost is still above ``factor`` times the best cost a fit of its group has posted, or
+    - (``same`` > 0) when another fit of its group has a lower cost and its tracked values (the candidate effect's
+      parameters) lie within ``same`` of that fit's, relatively, and at least within ``same`` times the
+      parameter's typical size: the two starts have reached one basin.
+
+    So a group's best start never stops, and a stopped start cannot end below its group's best. (Not across
+    groups: measured, a candidate cut at 1.5x another candidate's chi^2 was the round's accepted effect, the
+    other one rejected, and the next rounds started from its unconverged fit.)
+    """
 
     after: int = 4
     factor: float = 1.5
+    same: float = 0.0
     costs: dict[int, float] = field(default_factory=dict)
+    groups: dict[int, object] = field(default_factory=dict)
+    tracked: dict[int, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)
+    stopped: set[int] = field(default_factory=set)
 
-    def post(self, who: int, cost: float) -> None:
+    def post(self, who: int, cost: float, group: object = None, values: np.ndarray | None = None,
+             typical: np.ndarray | None = None) -> None:
         self.costs[who] = cost
+        self.groups[who] = group
+        if values is not None and values.size:
+            self.tracked[who] = (np.asarray(values, float),
+                                 np.abs(np.asarray(typical, float)) if typical is not None else np.zeros(values.size))
 
-    @property
-    def best(self) -> float:
-        return min(self.costs.values(), default=math.inf)
+    def best(self, group: object = None) -> float:
+        """The best cost posted by a fit of ``group``."""
+        return min((c for w, c in self.costs.items() if self.groups.get(w) == group), default=math.inf)
+
+    def verdict(self, who: int, n_iter: int) -> str | None:
+        """Why the fit ``who`` stops after ``n_iter`` iterations, or None."""
+        if n_iter < self.after or who not in self.costs:
+            return None
+        cost, g = self.costs[who], self.groups.get(who)
+        best = self.best(g)
+        if cost > self.factor * best:
+            self.stopped.add(who)
+            return (f"abandoned: chi^2 {2 * cost:.4g} after {n_iter} iterations, above {self.factor:g}x the best "
+                    f"start's {2 * best:.4g}")
+        if self.same > 0 and who in self.tracked:
+            v, typ = self.tracked[who]
+            for other, (v2, _) in self.tracked.items():
+                if other == who or other in self.stopped or self.groups.get(other) != g or v2.shape != v.shape:
+                    continue
+                if self.costs[other] < cost and np.all(np.abs(v - v2) <= self.same * np.maximum(np.abs(v2), typ)):
+                    self.stopped.add(who)
+                    return (f"abandoned: the same basin as a better start after {n_iter} iterations (parameters "
+                            f"within {self.same:.0%}, chi^2 {2 * cost:.4g} against {2 * self.costs[other]:.4g})")
+        return None
 
 
 @dataclass
@@ -210,14 +252,17 @@ def levenberg_marquardt(
     xtol: float = 1e-4,
     tag: object = None,
     race: Race | None = None,
+    race_group: object = None,
+    race_track: np.ndarray | None = None,
 ) -> Generator[Request, list, LMResult]:
     """Projected Levenberg-Marquardt with several damping values tried per iteration (in one batch).
 
     ``prune``: after the first Jacobian, parameters whose typical change moves the residual by less than
     ``min_sensitivity`` (in sigma units, i.e. chi^2 by < min_sensitivity^2) are frozen and reported.
-    ``race``: fits of the same model from several starts, advanced together (:func:`run_concurrently`), share
-    one :class:`Race`; a fit whose cost stays above ``race.factor`` times the best of them after
-    ``race.after`` iterations stops there (message "abandoned: ..."), its result kept as it is.
+    ``race``: competing fits advanced together (:func:`run_concurrently`) share one :class:`Race`; a fit it
+    stops ends there (message "abandoned: ..."), its result kept as it is. ``race_group`` names the model (fits of
+    one group are starts of the same model) and ``race_track`` the indices of the parameters whose values tell
+    its starts' basins apart (SI values are compared).
     """
     sp = problem.space
     lo, hi = sp.lower, sp.upper
@@ -287,16 +332,18 @@ def levenberg_marquardt(
                 break
             lam *= 25.0
         if race is not None:
-            race.post(id(problem), cost)
+            trk = np.asarray(race_track if race_track is not None else [], dtype=int)
+            race.post(id(problem), cost, race_group, sp.start[trk] + sp.scale[trk] * x[trk],
+                      np.array([sp.defs[i].typical for i in trk], dtype=float))
         if not accepted:
             msg = "converged (no further decrease)"
             break
         if rel < ftol or step < xtol:
             msg = "converged"
             break
-        if race is not None and it + 1 >= race.after and cost > race.factor * race.best:
-            msg = (f"abandoned: chi^2 {2 * cost:.4g} after {it + 1} iterations, above {race.factor:g}x the best "
-                   f"start's {2 * race.best:.4g}")
+        why = race.verdict(id(problem), it + 1) if race is not None else None
+        if why:
+            msg = why
             break
     cols = np.flatnonzero(free)
     if cols.size:

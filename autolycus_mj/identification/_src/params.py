@@ -156,6 +156,17 @@ class ParamSpace:
         self.prior_idx = np.array([i for i, d in enumerate(defs) if d.prior is not None and d.prior_sigma], int)
         self.prior_mu = np.array([(defs[i].prior - defs[i].start) / defs[i].scale for i in self.prior_idx])  # type: ignore[operator]
         self.prior_w = np.array([defs[i].scale / defs[i].prior_sigma for i in self.prior_idx])  # type: ignore[operator]
+        # build(): the coefficients and effects depend only on the parameters that are not initial states; a
+        # Jacobian's start-state columns (most of them) and the recordings of one x share them, so they are built
+        # once per distinct value (Effects.from_dict validates every parameter: 13k builds took 9 of 190 s of a
+        # profiled diagnosis)
+        self._shared = np.array([i for i, d in enumerate(self.defs) if d.kind != "init"], int)
+        self._init: dict[int, list[tuple[int, bool, int]]] = {}
+        for i, d in enumerate(self.defs):
+            if d.kind == "init" and d.rec is not None:
+                nu_ = d.key in _NU
+                self._init.setdefault(d.rec, []).append((i, nu_, (_NU if nu_ else _ETA).index(d.key)))
+        self._built: dict[bytes, tuple[Coefficients, Effects]] = {}
 
     def prior_residual(self, x: np.ndarray) -> np.ndarray:
         if self.prior_idx.size == 0:
@@ -185,25 +196,33 @@ class ParamSpace:
         """(coefficients, effects, initial eta, initial nu) of recording ``rec``; the initial state is None
         where the space holds no initial-state parameter of it (the recording's own start is used)."""
         v = self.native(x)
-        coef: dict[str, float] = {}
-        eff = {k: dict(p) for k, p in self.base_effects.as_dict().items()}
-        eta = nu = None
-        for d, val in zip(self.defs, v, strict=True):
-            if d.kind == "coef":
-                coef[d.name] = float(val)
-            elif d.kind == "effect":
-                eff.setdefault(d.effect, {})[d.key] = float(val)
-            elif d.rec == rec:
-                if d.key in _NU:
-                    if nu is None:
-                        nu = np.zeros(6) if nu0 is None else np.array(nu0, dtype=float)
-                    nu[_NU.index(d.key)] = float(val)
+        key = v[self._shared].tobytes()
+        built = self._built.get(key)
+        if built is None:
+            coef: dict[str, float] = {}
+            eff = {k: dict(p) for k, p in self.base_effects.as_dict().items()}
+            for i in self._shared:
+                d = self.defs[i]
+                if d.kind == "coef":
+                    coef[d.name] = float(v[i])
                 else:
-                    if eta is None:
-                        eta = np.zeros(6) if eta0 is None else np.array(eta0, dtype=float)
-                    eta[_ETA.index(d.key)] = float(val)
-        c = self.base_coefficients.replace(**coef) if coef else self.base_coefficients
-        return c, Effects.from_dict(eff), eta, nu
+                    eff.setdefault(d.effect, {})[d.key] = float(v[i])
+            c = self.base_coefficients.replace(**coef) if coef else self.base_coefficients
+            built = (c, Effects.from_dict(eff))
+            if len(self._built) >= 256:
+                self._built.clear()
+            self._built[key] = built
+        eta = nu = None
+        for i, is_nu, k in self._init.get(rec, ()):
+            if is_nu:
+                if nu is None:
+                    nu = np.zeros(6) if nu0 is None else np.array(nu0, dtype=float)
+                nu[k] = float(v[i])
+            else:
+                if eta is None:
+                    eta = np.zeros(6) if eta0 is None else np.array(eta0, dtype=float)
+                eta[k] = float(v[i])
+        return built[0], built[1], eta, nu
 
     def values(self, x: np.ndarray) -> dict[str, float]:
         return dict(zip(self.names, self.native(x).tolist(), strict=True))
