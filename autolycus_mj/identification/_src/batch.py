@@ -551,10 +551,10 @@ class Evaluator:
         by_rec: dict[int, list[int]] = {}
         for v in range(n):
             by_rec.setdefault(jobs[v].rec, []).append(v)
-        for vs in by_rec.values():
-            rows = pos[vs[0]]
-            blk = np.concatenate([raw_e[rows][:, vs], raw_n[rows][:, vs]], axis=2).transpose(1, 0, 2).copy()
-            for k, v in enumerate(vs):
+        for members in by_rec.values():
+            rows = pos[members[0]]
+            blk = np.concatenate([raw_e[rows][:, members], raw_n[rows][:, members]], axis=2).transpose(1, 0, 2).copy()
+            for k, v in enumerate(members):
                 out[v] = blk[k]  # (samples, 12), contiguous
         return out
 
