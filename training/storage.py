@@ -70,9 +70,10 @@ __all__ = [
 
 FORMAT = "autolycus-mj-policy"
 FORMAT_VERSION = 1
-# version 2: a residual policy (the spec's "residual" key, training/residual.py); version-1 readers refuse it
-# instead of running its network without the classical controller it corrects
-FORMAT_VERSIONS = (1, 2)
+# a residual policy (the spec's "residual" key, training/residual.py); version-1 readers refuse it instead of
+# running its network without the classical controller it corrects
+RESIDUAL_FORMAT_VERSION = 2
+FORMAT_VERSIONS = (FORMAT_VERSION, RESIDUAL_FORMAT_VERSION)
 WEIGHTS_SUFFIX = ".safetensors"
 SPEC_SUFFIX = ".json"
 LEGACY_SUFFIXES = (".zip", ".pkl", ".pickle", ".pth", ".pt")
@@ -323,7 +324,7 @@ def save_policy(
         save_file(tensors, str(tmp), metadata={"format": FORMAT, "env_id": env_id})
     spec = {
         "format": FORMAT,
-        "format_version": FORMAT_VERSION if residual is None else 2,
+        "format_version": FORMAT_VERSION if residual is None else RESIDUAL_FORMAT_VERSION,
         "env_id": env_id,
         "algorithm": "PPO",
         **({} if residual is None else {"residual": residual}),
@@ -401,8 +402,9 @@ def read_spec(spec_path: str | Path) -> dict[str, Any]:
     if version not in FORMAT_VERSIONS or isinstance(version, bool):
         raise PolicyLoadError(f"{where}: format_version {version!r} is not supported "
                               f"(this version reads {', '.join(map(str, FORMAT_VERSIONS))})")
-    if ("residual" in spec) != (version == 2):
-        raise PolicyLoadError(f"{where}: a 'residual' key needs format_version 2, and version 2 needs it "
+    if ("residual" in spec) != (version == RESIDUAL_FORMAT_VERSION):
+        raise PolicyLoadError(f"{where}: a 'residual' key needs format_version {RESIDUAL_FORMAT_VERSION}, and "
+                              f"version {RESIDUAL_FORMAT_VERSION} needs it "
                               f"(format_version {version!r}, residual {spec.get('residual')!r})")
     from .residual import check_residual
 

@@ -1004,21 +1004,21 @@ def diagnose(
         # Without it a candidate wins by leaving a basin the baseline fit was stuck in (measured on a clean
         # campaign: baseline chi^2/N 301 after 25 iterations; thrust_gain, cg_offset and current all 'explained'
         # the same 3.5e6 chi^2, which the model without any effect also reaches from the measured starts)
-        # Not while the current model is the baseline under the baseline's weights, every parameter free: the null is
-        # then the baseline's own fit from its own start, cut at max_iter (measured: the same chi^2/N to 4 digits,
-        # 2.265 and 2.265, 1.177 and 1.177, or worse where the baseline iterated further: 1.073 against 1.057)
+        # Not while the current model is the baseline itself (its own weights, no effect) with every parameter free:
+        # the null is then the baseline's own fit from its own start, cut at max_iter (measured: the same chi^2/N
+        # to 4 digits, 2.265 and 2.265, 1.177 and 1.177, or worse where the baseline iterated further: 1.073
+        # against 1.057)
         null = None
-        sp_n = _space(coef_names, base, base, dict(cur_vals), ev, fit_idx, fresh_init, z_max, None)
-        as_baseline = (current is baseline and not cur_vals and np.array_equal(current.problem.w, prob0.w)
-                       and _candidate_free(sp_n, crit) is None)
-        if gens and crit.null_refit and any(fresh) and not as_baseline:  # fresh starts: only while no effect accepted
-            pr_n = Problem(ev, sp_n, fit_idx)
-            pr_n.w = current.problem.w.copy()
-            null = (sp_n, pr_n)
-            gens.append(levenberg_marquardt(pr_n, np.zeros(len(sp_n)), max_iter=max_iter, min_sensitivity=0.3,
-                                            free=_candidate_free(sp_n, crit), tag="null"))
-        elif gens and crit.null_refit and any(fresh):
-            log(f"round {rnd + 1}: no null refit (it would repeat the baseline's own fit from its own start)")
+        if gens and crit.null_refit and any(fresh):  # fresh starts exist only while no effect is accepted
+            if current is baseline and crit.refit_measured_starts:
+                log(f"round {rnd + 1}: no null refit (it would repeat the baseline's own fit from its own start)")
+            else:
+                sp_n = _space(coef_names, base, base, dict(cur_vals), ev, fit_idx, fresh_init, z_max, None)
+                pr_n = Problem(ev, sp_n, fit_idx)
+                pr_n.w = current.problem.w.copy()
+                null = (sp_n, pr_n)
+                gens.append(levenberg_marquardt(pr_n, np.zeros(len(sp_n)), max_iter=max_iter, min_sensitivity=0.3,
+                                                free=_candidate_free(sp_n, crit), tag="null"))
         results = run_concurrently(ev, gens) if gens else []
         res_n = results.pop() if null is not None else None
         if control:

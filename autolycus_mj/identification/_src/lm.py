@@ -272,6 +272,8 @@ def levenberg_marquardt(
     if r is None:
         return LMResult(x, math.inf, None, None, free, [], 0, False, "simulation failed at the start", tag)
     cost = 0.5 * float(r @ r)
+    trk = np.asarray(race_track if race_track is not None else [], dtype=int)  # what the race compares
+    trk_typical = np.array([sp.defs[i].typical for i in trk], dtype=float)
     lam = 1e-2
     insensitive: list[int] = []
     n_iter = 0
@@ -332,9 +334,7 @@ def levenberg_marquardt(
                 break
             lam *= 25.0
         if race is not None:
-            trk = np.asarray(race_track if race_track is not None else [], dtype=int)
-            race.post(id(problem), cost, race_group, sp.start[trk] + sp.scale[trk] * x[trk],
-                      np.array([sp.defs[i].typical for i in trk], dtype=float))
+            race.post(id(problem), cost, race_group, sp.start[trk] + sp.scale[trk] * x[trk], trk_typical)
         if not accepted:
             msg = "converged (no further decrease)"
             break
