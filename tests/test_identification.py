@@ -25,7 +25,20 @@ from autolycus_mj.recording import Recording, RecordingError, read_recording
 
 @pytest.fixture(scope="module")
 def clean_campaign():
+    """The project's own synth (same simulator as the fit): only for checks that the fit's machinery reproduces
+    that simulator (batched evaluation, dead time, the shooting anchors' noise), never for a fit's accuracy."""
     return synthesize_campaign(None, seed=11)
+
+
+@pytest.fixture(scope="module")
+def truth_campaign(tmp_path_factory):
+    """Clean recordings from the independent truth model (autolycus_mj.truth: its own equations, solve_ivp): the
+    data the fit tests below fit (never data made by the simulator being fitted). Sidecars hold only ballast_N."""
+    from autolycus_mj.truth import campaign
+
+    camp = campaign(tmp_path_factory.mktemp("truth"), seed=11, maneuvers=("surge", "descent", "turn"),
+                    holdout=False, channels="nav")
+    return camp.recordings  # surge, descent, turn
 
 
 def test_synth_writes_recordings_and_truth_apart(tmp_path):
@@ -157,9 +170,10 @@ def test_intervals_match_mujoco_sysid():
     assert np.allclose(half, half2) and np.allclose(cov, cov2)
 
 
-def test_fit_recovers_a_coefficient_with_ci(clean_campaign):
-    """Start Xuu and Nrr 30 % off; the fit brings them back inside their CIs, with correlations reported."""
-    recs = clean_campaign.recordings[:1] + clean_campaign.recordings[2:3]  # surge, turn
+def test_fit_recovers_a_coefficient_with_ci(truth_campaign):
+    """Start Xuu and Nrr 30 % off; on the truth model's surge and turn the fit brings them back to the truth's
+    values (the vehicle file's final set) inside their CIs, with correlations reported."""
+    recs = [truth_campaign[0], truth_campaign[2]]  # surge, turn
     final = Simulator().vehicle.coefficients("final")
     start = final.replace(Xuu=final.Xuu * 1.3, Nrr=final.Nrr * 0.7)
     res = fit(recs, coefficients=start, params="Xuu,Nrr")
@@ -171,37 +185,39 @@ def test_fit_recovers_a_coefficient_with_ci(clean_campaign):
     assert 0.8 < res.reduced_chi2 < 1.3
 
 
-def test_fit_default_selection_and_unidentifiable_warning(clean_campaign):
-    # descent only: no horizontal motion, so surge/yaw terms must not be selected; Kpp must never be
-    res = fit(clean_campaign.recordings[1:2])
+def test_fit_default_selection_and_unidentifiable_warning(truth_campaign, clean_campaign):
+    # the truth's descent: no horizontal thrust, so surge/yaw terms must not be selected; Kpp must never be
+    res = fit(truth_campaign[1:2])
     sel = res.selection["selected"]
     assert "Zww" in sel and "Nrr" not in sel and "Kpp" not in sel
-    # a coefficient the data do not excite, named explicitly, is flagged
+    # a coefficient the data do not excite at all, named explicitly, is flagged: the synth descent starts at rest
+    # and never yaws (r = 0 exactly: zero sensitivity), which the truth's drifting start does not give (there Nrr
+    # is weakly identified, -50.8 +- 6.5 against -55); this checks the flag, not an estimate
     res2 = fit(clean_campaign.recordings[1:2], params="Zww,Nrr")
     assert any("Nrr" in w for w in res2.warnings)
 
 
-def test_fit_estimates_unmeasured_initial_velocity():
-    """A recording cut mid-surge, with no initial_state in its sidecar: u measured, w/q/r estimated."""
-    camp = synthesize_campaign(None, seed=4, maneuvers=("surge",), holdout=False)
-    r = camp.recordings[0]
+def test_fit_estimates_unmeasured_initial_velocity(truth_campaign):
+    """A truth recording cut mid-surge, with no initial_state in its sidecar: u measured, w/q/r estimated."""
+    r = read_recording(truth_campaign[0])
     k = int(np.searchsorted(r.t, 12.0))
+    assert r.channels["u"][k] > 0.05  # cut while moving
     cut = Recording(r.t[k:] - r.t[k], r.thrust[k:], {c: v[k:] for c, v in r.channels.items()},
-                    {"ballast_N": 0.0}, {}, "surge_cut")
+                    {"ballast_N": r.meta["ballast_N"]}, {}, "surge_cut")
     res = fit([cut], params="Xuu")
     assert abs(res.parameters["Xuu"].value + 40.0) < 2.0
     assert "surge_cut" in res.initial_states
 
 
-def test_fit_write_and_errors(tmp_path, clean_campaign):
-    res = fit(clean_campaign.recordings[:1], params="Xuu")
+def test_fit_write_and_errors(tmp_path, truth_campaign):
+    res = fit(truth_campaign[:1], params="Xuu")
     res.write(tmp_path)
     d = json.loads((tmp_path / "fit.json").read_text())
     assert "Xuu" in d["parameters"] and d["parameters"]["Xuu"]["ci95"] > 0
     with pytest.raises(KeyError, match="unknown coefficient"):
-        fit(clean_campaign.recordings[:1], params="Xqq")
+        fit(truth_campaign[:1], params="Xqq")
     with pytest.raises(KeyError, match="unknown effect parameter"):
-        fit(clean_campaign.recordings[:1], params="thruster_lag.speed")
+        fit(truth_campaign[:1], params="thruster_lag.speed")
     bad = tmp_path / "bad.csv"
     bad.write_text("t,z,T_port,T_stbd,T_fore,T_aft\n0,1,0,0,0,0\n0.005,1,0,0,0,0\n0.1,1,0,0,0,0\n")
     with pytest.raises(RecordingError, match="row 3.*shorter than the physics step"):
