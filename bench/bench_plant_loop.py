@@ -39,17 +39,18 @@ the speed log nor the attitude) in surge, turn, zigzag and depth-step maneuvers;
 ``Autolycus-Heading-v0`` (PID grid: heading gain, integrator gain and limit). ``envs.bounds`` has no heading bound
 with a current, so none is given.
 
-Measured 2026-12-15 (``python bench/bench_plant_loop.py --out /tmp/hc/bench_out --json /tmp/hc/bench_out/result.json
---diagnosis /tmp/h3/bench/out/diagnosis/diagnosis.json``: the earlier full run's diagnosis, reused; the campaign
-regenerated here, seed 1, is byte-identical to the one it was made from; defaults otherwise: 800k PPO steps, 100
-plant episodes; 2 cores shared with other jobs, load about 3; 212 s: training 142 s, PID tuning 52 s): the diagnosis
-named buoyancy_depth (dB_dz 0.152 +- 0.017 N/m, z0 4.005 +- 0.123 m) and thruster_lag (tau 0.505 +- 0.016 s). On the
-plant, RMS depth error: nominal PPO 0.8126 +- 0.542 m, diagnosed PPO (from the nominal policy) 0.7940 +- 0.558 m,
-PID as shipped 0.8172 +- 0.585 m, PID retuned 0.8146 +- 0.587 m (k_i 2.0, i_max 1.5, i_window 1.0, k_z 0.8); bound
-0.6606 m. Paired: diagnosed PPO - retuned PID -0.0206 +- 0.0039 m (better on 63 % of the episodes), - nominal PPO
--0.0186 +- 0.0047 m (62 %). Goal 2 (beat the retuned PID) reached; goal 1 (30 % below the nominal PPO) NOT reached:
-2.3 %, and out of reach on this plant, where no controller can get below the bound, 18.7 % under the nominal PPO
-(its excess over the bound is 0.152 m, the diagnosed PPO's 0.133 m).
+Measured 2026-12-16 (``python bench/bench_plant_loop.py --out /tmp/pl/out --json /tmp/pl/result.json``: the whole
+loop, diagnosis included; defaults: 1.2M PPO steps (training/hyperparams.toml), 100 plant episodes; 2 cores shared
+with one other job; 403 s: diagnosis 157 s, training 179 s, PID tuning 50 s): the diagnosis named buoyancy_depth
+(dB_dz 0.159 +- 0.019 N/m, z0 4.075 +- 0.091 m) and thruster_lag (tau 0.531 +- 0.016 s: 6 % long, the truth outside
+its CI), held-out NRMSE down 53 %. On the plant, RMS depth error: nominal PPO 0.7912 +- 0.554 m, diagnosed PPO (from
+the nominal policy) 0.7897 +- 0.558 m, PID as shipped 0.8172 m, PID retuned 0.8146 m (k_i 2.0, i_max 1.5, i_window
+1.0, k_z 0.8); bound 0.6606 m. Paired: diagnosed PPO - retuned PID -0.0250 +- 0.0036 m (better on 82 % of the
+episodes), - nominal PPO -0.0015 +- 0.0022 m (44 %). Goal 2 (beat the retuned PID) reached; goal 1 (30 % below the
+nominal PPO) NOT reached: 0.2 %, and out of reach on this plant, where no controller can get below the bound, 16.5 %
+under the nominal PPO (its excess over the bound is 0.131 m, the diagnosed PPO's 0.129 m). With the depth policy
+shipped until 2026-12-15 (800k steps, effort weight 0.5; the diagnosis of an earlier commit reused): nominal PPO
+0.8126 m, diagnosed PPO 0.7940 m, 2.3 % (18.7 % allowed).
 
 Why a fresh network failed (the earlier run: 2.805 m on the plant, validation 3.07 m at 65k steps and 2.80 m at
 800k): PPO with these settings does not learn depth holding on a vehicle that is not neutrally buoyant. The
@@ -63,8 +64,8 @@ Ruled out: the training and evaluation
 envs differ (the PID earns the same return per episode in the SB3 training env as in evaluation; validation during
 training equals the evaluation after loading, so the observation statistics travel with the policy), early
 terminations (none), the reward (with the training weights the PID earns 889 per episode on the diagnosed vehicle,
-the fresh-network PPO 337: the reward asks for depth holding). Starting from the nominal policy, which holds depth
-already, 196k steps give 0.798 m on the plant and 800k 0.794 m.
+the fresh-network PPO 337: the reward asks for depth holding). Starting from the nominal policy (shipped until
+2026-12-15), which holds depth already, 196k steps give 0.798 m on the plant and 800k 0.794 m.
 
 Heading half, measured 2026-12-15 (``python bench/bench_plant_loop.py --task heading --out /tmp/hc/bench_heading
 --timesteps 393216 --json /tmp/hc/bench_heading/result.json``: a smaller fine-tune than the 1.5M steps of
@@ -149,7 +150,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--task", choices=sorted(TASKS), default="depth", help="which half of the loop (default depth)")
     ap.add_argument("--out", type=Path, default=Path("out/bench_plant_loop"))
     ap.add_argument("--seed", type=int, default=1, help="campaign seed and training seed")
-    ap.add_argument("--timesteps", type=int, help="PPO timesteps (default: training/hyperparams.toml, 800k for depth)")
+    ap.add_argument("--timesteps", type=int, help="PPO timesteps (default: training/hyperparams.toml, 1.2M for depth)")
     ap.add_argument("--episodes", type=int, default=100, help="held-out episodes on the plant per controller")
     ap.add_argument("--tune-episodes", type=int, default=32, help="validation episodes per PID grid point")
     ap.add_argument("--json", type=Path, help="write the results as JSON")

@@ -680,7 +680,7 @@ def test_init_policy_starts_from_its_weights_and_observation_statistics(tmp_path
     np.testing.assert_allclose(cb.actions, want, atol=1e-4)  # the reset's 2 observations moved the statistics
     assert np.abs(want).max() > 0.5  # a trained policy, not a fresh network's near-zero actions
     vn = res.vecnormalize
-    assert vn.obs_rms.count > 8e5  # the shipped policy's 802816 training steps (+ this run's 32 and resets)
+    assert vn.obs_rms.count > 1.2e6  # the shipped policy's 1204224 training steps (+ this run's 32 and resets)
     np.testing.assert_allclose(vn.obs_rms.mean, shipped.obs_mean, rtol=1e-3, atol=1e-3)
     init = res.metadata["init_policy"]
     assert init["name"] == "ppo" and init["spec"] == str(SHIPPED_DIR / "depth_ppo.json")
