@@ -517,6 +517,9 @@ class AllocatedPID(_ObsLayout):
         obs = np.asarray(observation, dtype=float)
         single = obs.ndim == 1
         obs2 = obs[None, :] if single else obs
+        if obs2.ndim != 2 or obs2.shape[1] != len(self.obs_names):
+            raise ValueError(f"{type(self).__name__}: observation shape {obs.shape} does not match the layout "
+                             f"({len(self.obs_names)},): {self.obs_names}")
         n = obs2.shape[0]
         if state is None:
             state = self._memory if self._memory is not None and self._memory.shape[0] == n else np.zeros((n, 1))

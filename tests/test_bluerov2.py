@@ -217,6 +217,9 @@ def test_tasks_and_the_allocated_controller_on_the_bluerov2():
         assert abs(float(obs[ix["u"]] - obs[ix["target_speed"]])) < 0.01
         if "sin_heading_error" in ix:
             assert abs(math.atan2(obs[ix["sin_heading_error"]], obs[ix["cos_heading_error"]])) < math.radians(1)
+        # an observation of another layout (here one column short) is refused, naming the layout
+        with pytest.raises(ValueError, match=r"AllocatedPID: observation shape \(\d+,\) does not match"):
+            pol.predict(obs[:-1])
         env.close()
     with pytest.raises(ValueError, match=r"randomize=True .*'strip' and 'final'.*BlueROV2 Heavy.*\['final'\]"):
         gymnasium.make("Autolycus-Depth-v1", vehicle="bluerov2", randomize=True)
