@@ -30,7 +30,7 @@ def _stage(title: str, fn: Callable[[], None], failures: list[str]) -> None:
     print(f"--- {title}: {time.perf_counter() - t0:.1f} s", flush=True)
 
 
-def controller_stage(out: Path, *, episodes: int, env_id: str = "Autolycus-Depth-v0") -> dict[str, object]:
+def controller_stage(out: Path, *, episodes: int, env_id: str = "Autolycus-Depth-v0") -> dict[str, dict[str, object]]:
     """Shipped PPO vs the tuned PID (and the thesis's DEPTHCONTROL) on held-out randomised episodes.
 
     Prints the metrics table and writes ``metrics.json`` and one Rerun recording per controller of the same

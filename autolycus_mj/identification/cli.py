@@ -106,7 +106,7 @@ def cmd_synth(args: argparse.Namespace) -> int:
     if args.truth_dir:
         check_output_dir(args.truth_dir, inputs=effects_file)
 
-    noise: object = None
+    noise: float | list[float] | None = None
     if args.noise:
         vals = _floats(args.noise)
         noise = vals[0] if vals and len(vals) == 1 else vals

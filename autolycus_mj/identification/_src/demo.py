@@ -82,7 +82,7 @@ def demo_diagnosis(out_dir: Path, quick: bool = False) -> dict:
                       "supports and what it cannot decide\n\n" + f"{d_nt.headline}\n\n## Supports\n\n"
                       + "".join(f"- {x}\n" for x in nt["supports"]) + "\n## Cannot decide\n\n"
                       + "".join(f"- {x}\n" for x in nt["cannot_decide"]))
-    summary = {
+    summary: dict[str, Any] = {
         "synthetic": {**_summary(d_syn), "concealed (truth, not read by diagnose)": DEMO_EFFECT,
                       "report": str(out / "synthetic" / "report.md")},
         "thesis_descent": {**_summary(d_th), "report": str(out / "thesis_descent" / "report.md")},

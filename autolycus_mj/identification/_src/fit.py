@@ -144,7 +144,7 @@ def init_defs(ev: Evaluator, recs: Sequence[int], free_initial: bool | None) -> 
     or the sidecar's initial_state) with its measurement as a prior, each unmeasured one free (x, y only when
     measured: position enters nothing else). ``free_initial=False``: none (the start is held at the
     measurement, for comparison only)."""
-    out = []
+    out: list[ParamDef] = []
     if free_initial is False:
         return out
     for i in recs:
@@ -248,10 +248,10 @@ def summarize(
         # per (recording, channel) residual variance: a channel the model cannot follow (variance >> noise)
         # must not inflate the uncertainty of parameters that another channel determines
         w = np.ones(prob.n)
-        for b in prob.blocks:
-            e = res.r[b.rows]
+        for blk in prob.blocks:
+            e = res.r[blk.rows]
             if len(e):
-                w[b.rows] = 1.0 / math.sqrt(max(float(e @ e) / len(e), 1.0))
+                w[blk.rows] = 1.0 / math.sqrt(max(float(e @ e) / len(e), 1.0))
         cov, half, method = intervals(res.r * w, Jn * w[:, None], alpha)
         widen = math.sqrt(max(prob.n / max(n_eff, 1.0), 1.0))
         ci[free] = half * widen

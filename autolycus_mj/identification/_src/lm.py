@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 from collections.abc import Generator, Sequence
 from dataclasses import dataclass, field
+from typing import Any, TypeVar
 
 import numpy as np
 import scipy.special
@@ -22,6 +23,7 @@ from .params import ParamSpace
 
 Request = list[Job]
 FitGen = Generator[Request, list, "LMResult"]
+_R = TypeVar("_R")
 
 
 @dataclass
@@ -328,7 +330,11 @@ def levenberg_marquardt(
             if costs[b] < cost:
                 step = np.max(np.abs(xs[b] - x))
                 rel = (cost - costs[b]) / max(cost, 1e-300)
-                x, r, cost = xs[b], rs[b], costs[b]
+                rb = rs[b]
+                if rb is None:  # a failed simulation costs inf, which never decreases the cost
+                    raise RuntimeError(f"levenberg_marquardt: damping {lams[b]:g} was accepted (cost {costs[b]:g} "
+                                       f"< {cost:g}) without a residual")
+                x, r, cost = xs[b], rb, costs[b]
                 lam = max(lams[b] / 2.0, 1e-7)
                 accepted = True
                 break
@@ -359,10 +365,10 @@ def evaluate_only(problem: Problem, x: np.ndarray, tag: object = None) -> Genera
     return LMResult(x, cost, r, None, np.zeros(len(x), bool), [], 0, r is not None, "evaluated", tag)
 
 
-def run_concurrently(ev: Evaluator, gens: Sequence[Generator]) -> list:
+def run_concurrently(ev: Evaluator, gens: Sequence[Generator[Request, list, Any]]) -> list[Any]:
     """Drive generators that yield job lists; every round of requests is one batched simulation."""
-    results: list = [None] * len(gens)
-    pending: dict[int, tuple[Generator, list[Job]]] = {}
+    results: list[Any] = [None] * len(gens)
+    pending: dict[int, tuple[Generator[Request, list, Any], list[Job]]] = {}
     for i, g in enumerate(gens):
         try:
             pending[i] = (g, next(g))
@@ -387,7 +393,7 @@ def run_concurrently(ev: Evaluator, gens: Sequence[Generator]) -> list:
     return results
 
 
-def run_one(ev: Evaluator, gen: Generator):
+def run_one(ev: Evaluator, gen: Generator[Request, list, _R]) -> _R:
     return run_concurrently(ev, [gen])[0]
 
 

@@ -159,7 +159,8 @@ def _jit(rng: np.random.Generator | None, lo: float, hi: float, default: float =
 def _build(name: str, desc: str, steps: Sequence[tuple[float, Sequence[float]]], duration: float,
            eta0: Sequence[float], ballast: float, excites: Sequence[str], rng: np.random.Generator | None,
            amp: float, shift: float) -> Maneuver:
-    times, thrust = [], []
+    times: list[float] = []
+    thrust: list[tuple[float, ...]] = []
     for i, (t, th) in enumerate(steps):
         tt = 0.0 if i == 0 else round(max(t + shift, times[-1] + 1.0), 1)
         times.append(tt)
