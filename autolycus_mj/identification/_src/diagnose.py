@@ -113,6 +113,9 @@ class Criteria:
     race_after: int = 4
     race_factor: float = 1.5
     race_same: float = 0.05
+    # for the two best-screened candidates, the refitted starts (the best-screened and its rival) are also
+    # refitted from the measured start states: of how many of them (1: the best-screened start's only)
+    fresh_variants: int = 2
     propose_terms: bool = True  # search free-form force terms when a residual stays unexplained (_src/terms.py)
 
 
@@ -527,7 +530,7 @@ def _locate(ev: Evaluator, model: _Model, states: dict[int, np.ndarray | None], 
         feats.setdefault("thrusting", []).append((cmd != 0).any(axis=1).astype(float))
     regime: dict[str, Any] = {}
     if vals:
-        v = np.concatenate(vals)
+        v_all = np.concatenate(vals)
         descr = {
             "deep": ("deeper than {:.2f} m", "shallower than {:.2f} m"),
             "fast": ("faster than {:.2f} m/s", "slower than {:.2f} m/s"),
@@ -535,14 +538,14 @@ def _locate(ev: Evaluator, model: _Model, states: dict[int, np.ndarray | None], 
             "astern": ("with a thruster astern", "with no thruster astern"),
             "thrusting": ("with thrust on", "with all thrusters off"),
         }
-        table = {}
+        table: dict[str, dict[str, Any]] = {}
         for k, lst in feats.items():
             f = np.concatenate(lst)
             thr = 0.5 if k in ("astern", "thrusting") else float(np.median(f))
             hi, lo = f > thr, f <= thr
             if hi.sum() < 10 or lo.sum() < 10:
                 continue
-            a, bq = float(np.mean(v[hi])), float(np.mean(v[lo]))
+            a, bq = float(np.mean(v_all[hi])), float(np.mean(v_all[lo]))
             shown = math.degrees(thr) if k == "turning" else thr
             above_w, below_w = descr[k][0].format(shown), descr[k][1].format(shown)
             if k in ("fast", "turning") and abs(shown) < (0.005 if k == "fast" else 0.05):
@@ -855,7 +858,7 @@ def diagnose(
     # difference; from the window estimates it converged in 9 iterations to chi^2/N 0.998 with every
     # coefficient within 0.3 % of the truth
     win0 = estimate_starts(ev, fit_idx, [(base, Effects())])[0] if crit.window_starts else {}
-    tries0 = [{}] + ([win0] if win0 else [])
+    tries0: list[dict[int, np.ndarray]] = [{}] + ([win0] if win0 else [])
     spaces0 = [_space(coef_names, base, base, {}, ev, fit_idx, iv, z_max, None) for iv in tries0]
     probs0 = [Problem(ev, sp, fit_idx) for sp in spaces0]
     fits0 = run_concurrently(ev, [levenberg_marquardt(pr, np.zeros(len(sp)), max_iter=25, min_sensitivity=0.3)
@@ -923,9 +926,9 @@ def diagnose(
             # stays in that basin (chi^2/N 27.9 after 12 iterations against 1.8 from the measured starts)
             coef_starts = [(cur_coefs, fresh_init if not current.effects else init_vals, not current.effects)] + (
                 [(current.coefficients_effects()[0], init_vals, False)] if not current.effects else [])
-            for si, (ei, st, (cs, iv, is_fresh)) in enumerate((ei, st, c_i) for ei, st in enumerate(sts)
+            for si, (ei, start, (cs, iv, is_fresh)) in enumerate((ei, s0, c_i) for ei, s0 in enumerate(sts)
                                                                for c_i in coef_starts):
-                sp = _space(coef_names, cs, base, {**cur_vals, **st.values}, ev, fit_idx, iv, z_max, None)
+                sp = _space(coef_names, cs, base, {**cur_vals, **start.values}, ev, fit_idx, iv, z_max, None)
                 pr_c = Problem(ev, sp, fit_idx)
                 pr_c.w = current.problem.w.copy()
                 tags.append((name, si, sp, pr_c))
@@ -979,9 +982,13 @@ def diagnose(
             # ... and, for the two best-screened candidates, the best start's variant from the measured start
             # states: the screen linearises at the current fit and cannot rate a start that far from it, yet the
             # refit from there is the one that leaves the baseline's bent starts (measured above)
-            if n in chosen[:2]:
-                ks += [k for k, (nm, _, _, _) in enumerate(tags) if nm == n and fresh[k] and k not in ks
-                       and effect_start[k] == effect_start[pred_best[n][1]]][:1]
+            # (of each start chosen above, not only the best-screened: measured on a current on the "real"
+            # channels, the best-screened direction from the measured start states stopped at chi^2/N 2.83 after
+            # 12 iterations, the second one's variant converged to the truth, 0.970, in 10)
+            if n in chosen[:2] and crit.fresh_variants:
+                ks += [kf for ke in list(ks) for kf in [next(
+                    (k for k, (nm, _, _, _) in enumerate(tags) if nm == n and fresh[k] and k not in ks
+                     and effect_start[k] == effect_start[ke]), None)] if kf is not None][:crit.fresh_variants]
             for k in ks:
                 name, si, sp, pr = tags[k]
                 track = np.array([i for i, d in enumerate(sp.defs) if d.kind == "effect" and d.effect == name], int)
