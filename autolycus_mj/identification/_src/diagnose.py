@@ -979,16 +979,18 @@ def diagnose(
                 (k for k, (nm, _, _, _) in enumerate(tags) if nm == n and k != pred_best[n][1]
                  and effect_start[k] != effect_start[pred_best[n][1]]
                  and eff_gain_start[k] >= 0.5 * eff_gain[n]), key=lambda k: -eff_gain_start[k])[:1]
-            # ... and, for the two best-screened candidates, the best start's variant from the measured start
-            # states: the screen linearises at the current fit and cannot rate a start that far from it, yet the
-            # refit from there is the one that leaves the baseline's bent starts (measured above)
-            # (of each start chosen above, not only the best-screened: measured on a current on the "real"
+            # ... and, for the two best-screened candidates, each chosen start's variant from the measured start
+            # states (the first crit.fresh_variants of them): the screen linearises at the current fit and cannot
+            # rate a start that far from it, yet the refit from there is the one that leaves the baseline's bent
+            # starts (measured above); not only the best-screened start's: measured on a current on the "real"
             # channels, the best-screened direction from the measured start states stopped at chi^2/N 2.83 after
-            # 12 iterations, the second one's variant converged to the truth, 0.970, in 10)
-            if n in chosen[:2] and crit.fresh_variants:
-                ks += [kf for ke in list(ks) for kf in [next(
-                    (k for k, (nm, _, _, _) in enumerate(tags) if nm == n and fresh[k] and k not in ks
-                     and effect_start[k] == effect_start[ke]), None)] if kf is not None][:crit.fresh_variants]
+            # 12 iterations, the second one's variant converged to the truth, 0.970, in 10
+            if n in chosen[:2]:
+                for ke in ks[:crit.fresh_variants]:
+                    kf = next((k for k, (nm, _, _, _) in enumerate(tags)
+                               if nm == n and fresh[k] and effect_start[k] == effect_start[ke]), None)
+                    if kf is not None:
+                        ks.append(kf)
             for k in ks:
                 name, si, sp, pr = tags[k]
                 track = np.array([i for i, d in enumerate(sp.defs) if d.kind == "effect" and d.effect == name], int)
