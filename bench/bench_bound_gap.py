@@ -20,12 +20,12 @@ Timings are not measured; the figures are deterministic for given seeds (``TEST_
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from autolycus_mj.atomic import check_output_file
 from autolycus_mj.envs.controllers import PIDDepth, PIDHeading
 from autolycus_mj.training.config import TEST_SEED_BASE
 
@@ -83,10 +83,14 @@ def main() -> None:
     ap.add_argument("--episodes", type=int, default=100)
     ap.add_argument("--json", type=Path, help="write the figures as JSON")
     a = ap.parse_args()
+    if a.json:
+        check_output_file(a.json, suffixes=(".json",))  # before the rollouts, not after
     tasks = list(TASKS) if a.task == "both" else [a.task]
     report = {t: run(t, a.episodes) for t in tasks}
     if a.json:
-        a.json.write_text(json.dumps(report, indent=1))
+        from autolycus_mj.training.evaluation import write_json
+
+        write_json(report, a.json)  # atomically, NaN as null
 
 
 if __name__ == "__main__":

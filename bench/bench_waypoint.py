@@ -24,7 +24,6 @@ machine that may be shared.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import platform
 import sys
@@ -139,6 +138,10 @@ def main() -> int:
     ap.add_argument("--json", type=Path, help="write the report as JSON")
     ap.add_argument("--no-progress", action="store_true")
     args = ap.parse_args()
+    if args.json:
+        from autolycus_mj.atomic import check_output_file
+
+        check_output_file(args.json, suffixes=(".json",))  # its folder made, before the training
 
     from autolycus_mj.training.policies import export_policy, load_policy
 
@@ -216,8 +219,9 @@ def main() -> int:
           + ("" if "train_wall_s" not in report else
              f"; training within {TIME_BUDGET_S:.0f} s: {'YES' if report['within_time_budget'] else 'NO'}"))
     if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(report, indent=1, default=str))
+        from autolycus_mj.training.evaluation import write_json
+
+        write_json(report, args.json)  # atomically, NaN as null
     return 0 if ok else 1
 
 
