@@ -49,7 +49,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-import mujoco  # compiled bindings without type stubs: uses of its attributes carry "type: ignore" below
+import mujoco
 import numpy as np
 
 from . import force_terms
@@ -564,7 +564,7 @@ def route_mujoco_log() -> bool:
         return False
     if _warning_cb_addr is not None and ptr.value == _warning_cb_addr:
         return True
-    if ptr.value is not None or mujoco.get_mju_user_warning() is not None:  # type: ignore[attr-defined]
+    if ptr.value is not None or mujoco.get_mju_user_warning() is not None:
         return False
     if _warning_cb is None:
         _warning_cb = _WarningFn(_on_mujoco_warning)
@@ -600,14 +600,14 @@ def native_step_available() -> bool:
     return _mj_step_addr is not None
 
 
-def native_step_safe(model: mujoco.MjModel) -> bool:  # type: ignore[name-defined]
+def native_step_safe(model: mujoco.MjModel) -> bool:
     """Whether mj_step of this model can be called without the bindings' error interception.
 
     mj_step raises a MuJoCo error only for a bad model or an exhausted arena (contacts, constraints, plugins);
     a model without possible contacts, constraints, tendons, flexes or plugins uses the same memory every step.
     """
     contacts = bool(np.any(model.geom_contype != 0) or np.any(model.geom_conaffinity != 0))
-    contacts = contacts and not (int(model.opt.disableflags) & int(mujoco.mjtDisableBit.mjDSBL_CONTACT))  # type: ignore[attr-defined]
+    contacts = contacts and not (int(model.opt.disableflags) & int(mujoco.mjtDisableBit.mjDSBL_CONTACT))
     return not (
         contacts
         or model.neq
@@ -708,7 +708,7 @@ class Runner:
     buffers; ``params`` is replaced with :meth:`set_params` (packed for the same number of thrusters).
     """
 
-    def __init__(self, model: mujoco.MjModel, data: mujoco.MjData, n: int, limit: float,  # type: ignore[name-defined]
+    def __init__(self, model: mujoco.MjModel, data: mujoco.MjData, n: int, limit: float,
                  n_thrusters: int = 4) -> None:
         self._lib = _library()
         self.model, self.data, self.n, self.n_thrusters = model, data, n, int(n_thrusters)

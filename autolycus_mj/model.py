@@ -7,7 +7,7 @@ import xml.etree.ElementTree as ET
 from collections.abc import Sequence
 from pathlib import Path
 
-import mujoco  # compiled bindings without type stubs: uses of its attributes carry "type: ignore" below
+import mujoco
 import numpy as np
 
 from .frames import F, quat_to_matrix
@@ -46,7 +46,7 @@ def build_model(
     sensors: bool | None = None,
     visuals: bool | None = None,
     body: str | None = None,
-) -> mujoco.MjModel:  # type: ignore[name-defined]
+) -> mujoco.MjModel:
     """Compile a model holding n independent vehicles (no contacts between them).
 
     n = 1 compiles the MJCF as it is (body ``autolycus``). n > 1 replicates the vehicle body with name
@@ -64,10 +64,10 @@ def build_model(
     sensors = n == 1 if sensors is None else sensors
     visuals = n == 1 if visuals is None else visuals
     if n == 1 and sensors and visuals:
-        return mujoco.MjModel.from_xml_path(str(path))  # type: ignore[attr-defined]
+        return mujoco.MjModel.from_xml_path(str(path))
     xml = multi_vehicle_xml(path, n, spacing=spacing, sensors=sensors, visuals=visuals, body=body)
     # compile from text with the model's folder as the asset directory
-    return mujoco.MjModel.from_xml_string(xml)  # type: ignore[attr-defined]
+    return mujoco.MjModel.from_xml_string(xml)
 
 
 def multi_vehicle_xml(
@@ -121,7 +121,7 @@ def multi_vehicle_xml(
     return ET.tostring(root, encoding="unicode")
 
 
-def vehicle_bodies(model: mujoco.MjModel, body: str | None = None) -> list[int]:  # type: ignore[name-defined]
+def vehicle_bodies(model: mujoco.MjModel, body: str | None = None) -> list[int]:
     """Body ids of the vehicles (bodies named ``body``, default :data:`BODY_NAME`, or ``v{i}/body``), in order."""
     name = BODY_NAME if body is None else body
     ids = [i for i in range(model.nbody) if model.body(i).name.split("/")[-1] == name]
@@ -130,7 +130,7 @@ def vehicle_bodies(model: mujoco.MjModel, body: str | None = None) -> list[int]:
     return ids
 
 
-def rigid_body(model: mujoco.MjModel, body_id: int | None = None) -> RigidBody:  # type: ignore[name-defined]
+def rigid_body(model: mujoco.MjModel, body_id: int | None = None) -> RigidBody:
     """Mass properties of a vehicle body, about its origin, in SNAME axes."""
     bid = vehicle_bodies(model)[0] if body_id is None else body_id
     m = float(model.body_mass[bid])
@@ -142,10 +142,10 @@ def rigid_body(model: mujoco.MjModel, body_id: int | None = None) -> RigidBody: 
     return RigidBody(mass=m, r_g=r_g, inertia=i_o)
 
 
-def thruster_sites(model: mujoco.MjModel, body_id: int, names: Sequence[str] | None = None) -> list[int]:  # type: ignore[name-defined]
+def thruster_sites(model: mujoco.MjModel, body_id: int, names: Sequence[str] | None = None) -> list[int]:
     """Site ids of the thrusters ``names`` (a vehicle's ``thruster_names``; default the default vehicle's) of a
     vehicle body: sites ``thruster_<name>``."""
     name = model.body(body_id).name
     prefix = name[: name.rfind("/") + 1]  # "v{i}/" in a multi-vehicle model
     sites = THRUSTER_SITES if names is None else tuple(f"thruster_{n}" for n in names)
-    return [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, prefix + s) for s in sites]  # type: ignore[attr-defined]
+    return [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, prefix + s) for s in sites]

@@ -25,7 +25,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-import mujoco  # compiled bindings without type stubs: uses of its attributes carry "type: ignore" below
+import mujoco
 import numpy as np
 
 from . import frames, kernel
@@ -51,9 +51,9 @@ MAX_SPEED = _RUNAWAY_SPEED  # |u v w p q r| of an initial state (m/s, rad/s); th
 MAX_POSITION = 1e6  # m: |x|, |y|, |z| of an initial state (MuJoCo calls 1e10 bad; float steps grow with size)
 MAX_ANGLE = 1e4  # rad: |phi|, |theta|, |psi| of an initial state (unwrapped headings of many turns pass)
 _BAD_WARNINGS = (
-    (int(mujoco.mjtWarning.mjWARN_BADQACC), "acceleration", 6),  # type: ignore[attr-defined]
-    (int(mujoco.mjtWarning.mjWARN_BADQVEL), "velocity", 6),  # type: ignore[attr-defined]
-    (int(mujoco.mjtWarning.mjWARN_BADQPOS), "position", 7),  # type: ignore[attr-defined]
+    (int(mujoco.mjtWarning.mjWARN_BADQACC), "acceleration", 6),
+    (int(mujoco.mjtWarning.mjWARN_BADQVEL), "velocity", 6),
+    (int(mujoco.mjtWarning.mjWARN_BADQPOS), "position", 7),
 )
 _I0, _I1, _I2 = (b[0] for b in _BAD_WARNINGS)
 
@@ -116,18 +116,18 @@ def check_state(eta: np.ndarray, nu: np.ndarray, what: str = "initial state") ->
         )
 
 
-def _kernel_integration_refused(model: mujoco.MjModel, backend: str) -> str | None:  # type: ignore[name-defined]
+def _kernel_integration_refused(model: mujoco.MjModel, backend: str) -> str | None:
     """Why the kernel's own integrator cannot stand in for mj_step on this model (None: it can)."""
     if backend != "c":
         return f"needs the compiled kernel (backend {backend!r}: {kernel.unavailable_reason or 'numpy chosen'})"
-    if int(model.opt.integrator) != int(mujoco.mjtIntegrator.mjINT_EULER):  # type: ignore[attr-defined]
-        integ = mujoco.mjtIntegrator(model.opt.integrator).name  # type: ignore[attr-defined]
+    if int(model.opt.integrator) != int(mujoco.mjtIntegrator.mjINT_EULER):
+        integ = mujoco.mjtIntegrator(model.opt.integrator).name
         return f"the MJCF integrator is {integ}, the kernel steps Euler"
     if model.nu or model.na or np.any(model.dof_damping) or np.any(model.dof_armature):
         return "the model has actuators, activations, joint damping or armature, which only mj_step applies"
     if not kernel.native_step_safe(model):
         return "the model has contacts, constraints, tendons, flexes or plugins, which only mj_step applies"
-    if np.any(model.jnt_type != int(mujoco.mjtJoint.mjJNT_FREE)):  # type: ignore[attr-defined]
+    if np.any(model.jnt_type != int(mujoco.mjtJoint.mjJNT_FREE)):
         return "the model has joints other than the vehicles' free joints"
     return None
 
@@ -190,10 +190,10 @@ class Simulator:
             self.model.opt.timestep = dt
         kernel.route_mujoco_log()
         self._no_autoreset()
-        self.data = mujoco.MjData(self.model)  # type: ignore[attr-defined]
+        self.data = mujoco.MjData(self.model)
         self.n = n
         self._warned = 0  # bad-state warnings already reported (a raise sets it, so each is reported once)
-        self._wdata: mujoco.MjData | None = self.data  # type: ignore[name-defined]
+        self._wdata: mujoco.MjData | None = self.data
         self._wnumber = self.data.warning.number  # live view of MjData.warning[:].number
         bodies = vehicle_bodies(self.model, self.vehicle.body)
         if len(bodies) != n or self.model.nq != 7 * n or self.model.nv != 6 * n:
@@ -391,12 +391,12 @@ class Simulator:
         eta = np.broadcast_to(np.asarray(eta, dtype=float), (self.n, 6))
         nu = np.broadcast_to(np.asarray(nu, dtype=float), (self.n, 6))
         check_state(eta, nu)
-        mujoco.mj_resetData(self.model, self.data)  # type: ignore[attr-defined]
+        mujoco.mj_resetData(self.model, self.data)
         self._warned = 0
         qpos, qvel = frames.sname_to_mujoco(eta, nu)
         self.data.qpos[:] = qpos.ravel()
         self.data.qvel[:] = qvel.ravel()
-        mujoco.mj_forward(self.model, self.data)  # type: ignore[attr-defined]
+        mujoco.mj_forward(self.model, self.data)
         self.thruster_state = ThrusterState.initial(self.params.effects, self.n, self.dt,
                                                      len(self.vehicle.thrusters))
         reset_state(self.params.effects)
@@ -491,7 +491,7 @@ class Simulator:
                 advance_state(self.params.effects, self.dt)  # the effects' random processes (kernel: in C)
                 _, self.nu_dot, qfrc = self.forces()
                 self.data.qfrc_applied[:] = qfrc.ravel()
-                mujoco.mj_step(self.model, self.data)  # type: ignore[attr-defined]
+                mujoco.mj_step(self.model, self.data)
                 self._check()
             return
         if nsteps <= 0:
@@ -519,7 +519,7 @@ class Simulator:
                         data.time += self._opt.timestep
                     else:
                         runner.forces_to_qfrc_applied()
-                        mujoco.mj_step(model, data)  # type: ignore[attr-defined]
+                        mujoco.mj_step(model, data)
                         bad = runner.check()
                     if bad >= 0:
                         self._check()
@@ -550,7 +550,7 @@ class Simulator:
                     if k == -1:
                         raise RuntimeError("fluid kernel: parameter size mismatch")
                 runner.forces_to_qfrc_applied()
-                mujoco.mj_step(model, data)  # type: ignore[attr-defined]
+                mujoco.mj_step(model, data)
                 self._native_ready = True
                 done += 1
                 if runner.check() >= 0:
@@ -564,7 +564,7 @@ class Simulator:
 
     def _no_autoreset(self) -> None:
         """Turn off MuJoCo's silent reset on a bad state (the checks here raise instead)."""
-        self.model.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_AUTORESET)  # type: ignore[attr-defined]
+        self.model.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_AUTORESET)
 
     def _check_warnings(self) -> None:
         """Raise :class:`SimulationDiverged` if MuJoCo counted a new bad qacc, qvel or qpos warning."""

@@ -355,7 +355,7 @@ def vehicle_geometry(model_path: str | Path | None = None, body_name: str | None
     cylinder -> Cylinders3D, sphere / ellipsoid -> Ellipsoids3D, box -> Boxes3D, capsule -> Capsules3D,
     mesh -> Mesh3D; each coloured by its material's rgba (else the geom's). Other types are skipped.
     """
-    import mujoco  # compiled bindings without type stubs: its use carries "type: ignore" below
+    import mujoco
     import rerun as rr
 
     from .frames import mujoco_matrix_to_sname, mujoco_quat_to_sname, mujoco_vector_to_sname, quat_to_matrix
@@ -375,7 +375,7 @@ def vehicle_geometry(model_path: str | Path | None = None, body_name: str | None
         quat = _xyzw(mujoco_quat_to_sname(model.geom_quat[g]))
         mat = int(model.geom_matid[g])
         color = _rgba_u8(model.mat_rgba[mat] if mat >= 0 else model.geom_rgba[g])
-        G = mujoco.mjtGeom  # type: ignore[attr-defined]
+        G = mujoco.mjtGeom
         arch: Any
         if gtype == G.mjGEOM_CYLINDER:
             arch = rr.Cylinders3D(lengths=[2 * size[1]], radii=[size[0]], centers=[pos], quaternions=[quat],

@@ -22,7 +22,7 @@ from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
-import mujoco  # compiled bindings without type stubs: uses of its attributes carry "type: ignore" below
+import mujoco
 import numpy as np
 
 from ... import frames, kernel
@@ -69,7 +69,7 @@ ANCHOR_K = 3.0  # soft anchoring: full pull once the simulation is ~ANCHOR_K anc
 _DISABLE = 0
 for _flag in ("mjDSBL_CONTACT", "mjDSBL_CONSTRAINT", "mjDSBL_WARMSTART", "mjDSBL_SENSOR", "mjDSBL_MIDPHASE",
               "mjDSBL_ACTUATION", "mjDSBL_EQUALITY", "mjDSBL_LIMIT", "mjDSBL_FRICTIONLOSS"):
-    _DISABLE |= int(getattr(mujoco.mjtDisableBit, _flag, 0))  # type: ignore[attr-defined]
+    _DISABLE |= int(getattr(mujoco.mjtDisableBit, _flag, 0))
 
 SimulatorFactory = Callable[[int, float], Simulator]
 
@@ -535,7 +535,7 @@ class Evaluator:
                 qpos_all[vs] = qp
                 qvel_all[vs] = qv
                 if sim.integrator == "mujoco":  # the kernel's integrator reads only qpos, qvel
-                    mujoco.mj_forward(sim.model, sim.data)  # type: ignore[attr-defined]
+                    mujoco.mj_forward(sim.model, sim.data)
             if i1 > i0:
                 raw_e[i0:i1], raw_n[i0:i1] = sim.run_schedule(cmd[i0:i1], dsteps[i0:i1])
             if pre is not None:
