@@ -16,11 +16,13 @@ Model of one axis (depth z with heave w, or heading psi with yaw rate r), with t
   sum over thrusters of max(B_zj g_j f_j, -B_zj g_j r_j) + (W - B), F_neg (up) likewise with the signs
   swapped - (W - B), with B_zj the heave force per newton of thruster j (vehicle thrust matrix), g_j the
   episode's thrust gain, f_j / r_j the task's forward / reverse thrust limits (v1: measured, v0: 1.75 N);
-- heading: M = Izz (about the origin) - Nrd, D = -Nrr, L = -Nr, F the yaw moment with the yaw row of B.
+- heading: M = Izz (about the origin) - Nrd, D = -Nrr, L = -Nr, F the yaw moment with the yaw row of B plus
+  the time-varying sway allowance N_x(t) of assumption 2.
 
 The comparison theorem for this scalar ODE (right-hand side increasing in F, Lipschitz in v) makes the
 velocity under full force towards the target an upper bound on the velocity under any admissible force, so
-its integral bounds the displacement. Integrated with RK4 on a 20 ms grid (relative error below 1e-7).
+its integral bounds the displacement. Integrated with RK4 on a 20 ms grid (relative error below 1e-7;
+heading: with the comparison system of assumption 2 integrated alongside).
 
 Assumptions (outside them it is not a bound, and the functions say so where they can check):
 
@@ -39,13 +41,31 @@ Assumptions (outside them it is not a bound, and the functions say so where they
    0.75 + 0.48 of the 0.75 + 0.60 N down).
 2. Heading: level (dpsi/dt = r, no roll or pitch coupling). Sway is not assumed away: a turning vehicle
    drifts sideways and the Munk moment (Xud - Yvd) u v, the Nvv v|v| damping and the Yrd / m x_G couplings
-   add yaw moment (measured: without them a bang-bang turn beats a sway-free bound by 9 deg). They are bounded
-   by ``N_x = |Xud - Yvd| U V + |Nvv| V^2 + (|Yrd| + |m x_G|) U R + |Yrd + m x_G| A_v`` with U, V, R the top
-   surge, sway and yaw speeds and A_v the top sway acceleration, found as the fixed point of the three speed
-   balances (surge: full horizontal thrust + (m + |Yvd|) V R + (|Yrd| + |m x_G|) R^2 against Xuu; sway:
-   (m - Xud) U R + |Yrd + m x_G| A_r against Yvv; yaw: thrust + N_x against Nrr; each speed also at least its
-   start value) and added to the yaw moment both ways. This makes the heading bound looser than the depth
-   one.
+   add yaw moment (measured: without them a bang-bang turn beats a sway-free bound by 9 deg). Their size is
+   bounded at each time by ``N_x(t) = |Xud - Yvd| U V + |Nvv| V^2 + Y_r U R + Y_r A_v`` (Y_r = |Yrd| +
+   |m x_G|), with U(t), V(t), R(t) bounds on |u|, |v|, |r| and A_v(t), A_r(t) on the sway and yaw
+   accelerations, and added to the yaw moment both ways. U, V, R solve the comparison system
+
+       (m - Xud) U' = X_thr + (m - Yvd) V R + Y_r R^2 - |Xuu| U^2
+       (m - Yvd) V' = (m - Xud) U R + Y_r A_r - |Yvv| V^2
+       (Izz - Nrd) R' = N_thr + N_x - |Nrr| R^2 - L R
+
+   from |u0|, |v0|, |r0|, where X_thr and N_thr are the full horizontal thrust and yaw moment (both at once,
+   which only loosens it), A_r = (N_thr + N_x + |Nrr| R^2 + L' R) / (Izz - Nrd) and A_v = ((m - Xud) U R +
+   Y_r A_r + |Yvv| V^2 + |Yv| V) / (m - Yvd) (L' the largest linear yaw damping magnitude: these bound the
+   accelerations, which drag can also raise; N_x, A_v and A_r are solved together, a linear system).
+   The right-hand sides are non-decreasing in the other bounds (quasi-monotone), so by Kamke's comparison
+   theorem |u| <= U, |v| <= V, |r| <= R for as long as the vehicle stays level. The sway builds up during a
+   turn, so N_x starts at the start speeds' value and grows: early in the turn, where the error is largest,
+   the allowance is small. (Until 2026-12-16 the allowance was the fixed point of these balances, the top
+   speeds, from t = 0: on the 100 held-out Heading-v0 episodes the RMS bound is now 4.3 deg higher in the
+   median (0.02-17.5 deg), mean 30.6 against 24.8 deg on the 73 both bound, and 76 episodes have one instead
+   of 73.) If the bounds do not stay finite (or the N_x, A_v, A_r system is singular) the episode has no bound
+   (NaN): the quadratic growth of the Munk moment with U V can outrun the yaw drag on randomised vehicles with
+   little surge drag (a vehicle that may really be unstable in yaw at speed).
+   The level assumption is broken slightly by the randomised start (roll and pitch rates up to 0.02 rad/s):
+   measured, the PID and bang-bang turns get below the bound by up to 1.2e-4 rad (0.007 deg) in the first
+   1.1 s, while the sway allowance is still small, and never after.
 3. The effects are at most ``thrust_gain`` (domain randomisation), ``thruster_lag``, ``thruster_deadtime``
    and ``linear_damping`` (these only slow the vehicle, so the bound stays one). Any other effect (currents,
    depth-dependent buoyancy, a CG offset, free force terms) makes :func:`episode_error_bounds` return NaN for
@@ -66,6 +86,7 @@ __all__ = [
     "BOUND_SAFE_EFFECTS",
     "AxisLimits",
     "EpisodeStart",
+    "SwayCoupling",
     "axis_limits",
     "bounds_from_starts",
     "episode_error_bounds",
@@ -74,6 +95,7 @@ __all__ = [
     "reach",
     "rms_bound",
     "surge_speed_limit",
+    "sway_coupling",
 ]
 
 BOUND_SAFE_EFFECTS = frozenset({"thrust_gain", "thruster_lag", "thruster_deadtime", "linear_damping"})
@@ -177,40 +199,112 @@ def _limit_force(row: np.ndarray, gain: np.ndarray, fwd: np.ndarray, rev: np.nda
     return float(pos.sum()), float(neg.sum())
 
 
-def _sway_yaw_allowance(task: Any, i: int, n_thrust: float) -> float | None:
-    """The extra yaw moment sway coupling can add (assumption 2), or None if the speed balances diverge."""
+@dataclass(frozen=True)
+class SwayCoupling:
+    """What the time-varying sway allowance of assumption 2 needs for one vehicle: ``m_u`` = m - Xud,
+    ``m_v`` = m - Yvd (kg), ``munk`` = |Xud - Yvd| (kg), ``nvv`` = |Nvv| (kg m), ``y_r`` = |Yrd| + |m x_G|
+    (kg m), the drag magnitudes ``xuu``, ``yvv`` (kg/m), ``nrr`` (kg m^2), the linear damping magnitudes
+    ``yv`` (kg/s) and ``nr`` (kg m^2/s) that can raise an acceleration, ``x_thrust`` (N) and ``n_thrust``
+    (N m), the full horizontal thrust and yaw moment, and the start speeds ``u0``, ``v0``, ``r0`` (>= 0)."""
+
+    m_u: float
+    m_v: float
+    munk: float
+    nvv: float
+    y_r: float
+    xuu: float
+    yvv: float
+    nrr: float
+    yv: float
+    nr: float
+    x_thrust: float
+    n_thrust: float
+    u0: float
+    v0: float
+    r0: float
+
+
+def sway_coupling(task: Any, i: int) -> SwayCoupling:
+    """The :class:`SwayCoupling` of vehicle ``i`` of a task with its current (episode) parameters."""
     c, m_rb = task.coefficients[i], task._m_rb
     m, mxg = float(m_rb[0, 0]), abs(float(m_rb[5, 1]))
     eff = task.effects[i]
     gain = _gains(task, eff)
-    x_thr = max(_limit_force(task.vehicle.thrust_matrix()[0], gain, np.asarray(task.thrust_forward, float),
-                             np.asarray(task.thrust_reverse, float)))
-    u0, v0, r0 = (abs(float(task.nu[i][k])) for k in (0, 1, 5))
-    xuu, yvv, nrr = -c.Xuu, -c.Yvv, -c.Nrr
-    yrd = abs(c.Yrd) + mxg
-    i_z, m_v = float(m_rb[5, 5] - c.Nrd), m - c.Yvd
-    u, v, r, n_x = max(u0, math.sqrt(x_thr / xuu)), v0, max(r0, math.sqrt(n_thrust / nrr)), 0.0
-    for _ in range(200):
-        a_r = (n_thrust + n_x + nrr * r * r) / i_z
-        f_v = (m - c.Xud) * u * r + yrd * a_r
-        a_v = (f_v + yvv * v * v) / m_v
-        n_new = abs(c.Xud - c.Yvd) * u * v + abs(c.Nvv) * v * v + yrd * u * r + yrd * a_v
-        u_new = max(u0, math.sqrt((x_thr + (m + abs(c.Yvd)) * v * r + yrd * r * r) / xuu))
-        v_new = max(v0, math.sqrt(f_v / yvv))
-        r_new = max(r0, math.sqrt((n_thrust + n_new) / nrr))
-        done = abs(n_new - n_x) < 1e-9 and abs(u_new - u) < 1e-9 and abs(v_new - v) < 1e-9 and abs(r_new - r) < 1e-9
-        u, v, r, n_x = u_new, v_new, r_new, n_new
-        if not all(map(math.isfinite, (u, v, r, n_x))) or n_x > 1e3:
-            return None
-        if done:
-            return n_x
-    return None
+    b = task.vehicle.thrust_matrix()
+    fwd, rev = np.asarray(task.thrust_forward, float), np.asarray(task.thrust_reverse, float)
+    lin = eff.params("linear_damping")
+    return SwayCoupling(
+        m_u=m - c.Xud, m_v=m - c.Yvd, munk=abs(c.Xud - c.Yvd), nvv=abs(c.Nvv), y_r=abs(c.Yrd) + mxg,
+        xuu=-c.Xuu, yvv=-c.Yvv, nrr=-c.Nrr,
+        yv=abs(getattr(c, "Yv", 0.0)) + abs(lin.get("Yv", 0.0)),
+        nr=abs(getattr(c, "Nr", 0.0)) + abs(lin.get("Nr", 0.0)),
+        x_thrust=max(_limit_force(b[0], gain, fwd, rev)), n_thrust=max(_limit_force(b[5], gain, fwd, rev)),
+        u0=abs(float(task.nu[i][0])), v0=abs(float(task.nu[i][1])), r0=abs(float(task.nu[i][5])),
+    )
+
+
+def _coupled_yaw_reach(lims: Sequence[AxisLimits], cps: Sequence[SwayCoupling], rate0: np.ndarray,
+                       times: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(a_pos, a_neg, n_x): the heading reach (as :func:`reach`, shapes (n, len(times))) with the sway
+    allowance N_x(t) of assumption 2 added to the yaw moment both ways, and N_x at the times. Rows whose
+    bounds do not stay finite (or whose N_x / A_v / A_r system is singular) are NaN."""
+    def col(objs: Sequence[Any], k: str) -> np.ndarray:
+        return np.array([float(getattr(o, k)) for o in objs])
+
+    inertia, quad, lin = col(lims, "inertia"), col(lims, "quad"), col(lims, "lin")
+    push_pos, push_neg = col(lims, "push_pos"), col(lims, "push_neg")
+    cp = {k: col(cps, k) for k in SwayCoupling.__dataclass_fields__}
+    # N_x = base + y_r A_v, A_v = (s_v + y_r A_r) / m_v, A_r = (q_r + N_x) / I: solved for N_x
+    loop = cp["y_r"] ** 2 / (cp["m_v"] * inertia)
+    singular = ~(loop < 1.0)
+
+    def n_x(u: np.ndarray, v: np.ndarray, r: np.ndarray) -> np.ndarray:
+        base = cp["munk"] * u * v + cp["nvv"] * v * v + cp["y_r"] * u * r
+        s_v = cp["m_u"] * u * r + cp["yvv"] * v * v + cp["yv"] * v
+        q_r = cp["n_thrust"] + cp["nrr"] * r * r + cp["nr"] * r
+        return (base + cp["y_r"] * s_v / cp["m_v"] + loop * q_r) / np.where(singular, 1.0, 1.0 - loop)
+
+    def f(y: np.ndarray) -> np.ndarray:
+        u, v, r, rp, rn = (np.maximum(y[k], 0.0) if k < 3 else y[k] for k in range(5))
+        nx = n_x(u, v, r)
+        a_r = (cp["n_thrust"] + nx + cp["nrr"] * r * r + cp["nr"] * r) / inertia
+        du = (cp["x_thrust"] + cp["m_v"] * v * r + cp["y_r"] * r * r - cp["xuu"] * u * u) / cp["m_u"]
+        dv = (cp["m_u"] * u * r + cp["y_r"] * a_r - cp["yvv"] * v * v) / cp["m_v"]
+        dr = (cp["n_thrust"] + nx - cp["nrr"] * r * r - lin * r) / inertia
+        drp = (push_pos + nx - quad * rp * np.abs(rp) - lin * rp) / inertia
+        drn = (push_neg + nx - quad * rn * np.abs(rn) - lin * rn) / inertia
+        return np.stack([du, dv, dr, drp, drn, rp, rn])
+
+    rate0 = np.asarray(rate0, float)
+    y = np.stack([cp["u0"], cp["v0"], np.maximum(cp["r0"], np.abs(rate0)), rate0, -rate0,
+                  np.zeros_like(rate0), np.zeros_like(rate0)])
+    t_end = float(times[-1])
+    steps = max(1, math.ceil(t_end / _H))
+    h = t_end / steps if t_end > 0 else 0.0
+    grid = np.zeros((steps + 1, 3, rate0.size))
+    grid[0, 2] = n_x(y[0], y[1], y[2])
+    with np.errstate(over="ignore", invalid="ignore"):
+        for k in range(steps):
+            k1 = f(y)
+            k2 = f(y + 0.5 * h * k1)
+            k3 = f(y + 0.5 * h * k2)
+            k4 = f(y + h * k3)
+            y = y + h * (k1 + 2 * k2 + 2 * k3 + k4) / 6.0
+            grid[k + 1, 0], grid[k + 1, 1] = y[5], y[6]
+            grid[k + 1, 2] = n_x(np.maximum(y[0], 0), np.maximum(y[1], 0), np.maximum(y[2], 0))
+    grid_t = np.linspace(0.0, t_end, steps + 1)
+    bad = singular | ~np.all(np.isfinite(grid), axis=(0, 1)) | (grid[:, 2].max(axis=0) > 1e3)
+    out = [np.stack([np.interp(times, grid_t, grid[:, j, v]) for v in range(rate0.size)]) for j in range(3)]
+    for o in out:
+        o[bad] = np.nan
+    return out[0], out[1], out[2]
 
 
 def axis_limits(task: Any, i: int, axis: str) -> AxisLimits | None:
     """The :class:`AxisLimits` of vehicle ``i`` of a :class:`~autolycus_mj.envs.base.TaskCore` ("depth" or
     "heading") with its current (episode) parameters, or None if an effect outside
-    :data:`BOUND_SAFE_EFFECTS` is on."""
+    :data:`BOUND_SAFE_EFFECTS` is on. Heading: the thrusters' yaw moment only; the sway allowance that
+    :func:`bounds_from_starts` adds over time comes from :func:`sway_coupling`."""
     eff = task.effects[i]
     if set(eff.active) - BOUND_SAFE_EFFECTS:
         return None
@@ -225,10 +319,7 @@ def axis_limits(task: Any, i: int, axis: str) -> AxisLimits | None:
         return AxisLimits(float(m_rb[2, 2] - c.Zwd), float(-c.Zww), float(-getattr(c, "Zw", 0.0)), fp + wb, fn - wb)
     if axis == "heading":
         fp, fn = _limit_force(b[5], gain, fwd, rev)
-        n_x = _sway_yaw_allowance(task, i, max(fp, fn))
-        if n_x is None:
-            return None
-        return AxisLimits(float(m_rb[5, 5] - c.Nrd), float(-c.Nrr), float(-getattr(c, "Nr", 0.0)), fp + n_x, fn + n_x)
+        return AxisLimits(float(m_rb[5, 5] - c.Nrd), float(-c.Nrr), float(-getattr(c, "Nr", 0.0)), fp, fn)
     raise ValueError(f"axis must be 'depth' or 'heading', got {axis!r}")
 
 
@@ -242,6 +333,7 @@ class EpisodeStart:
     rate: float
     period: float | None
     drift: float = 0.0  # m/s (or rad/s) the coordinate may move besides the axis model, both ways
+    coupling: SwayCoupling | None = None  # heading: the sway allowance's inputs (assumption 2)
 
 
 def surge_speed_limit(task: Any, i: int) -> float:
@@ -278,24 +370,35 @@ def episode_starts(task: Any, idx: Sequence[int] | np.ndarray, axis: str, *,
         else:
             raise ValueError(f"axis must be 'depth' or 'heading', got {axis!r}")
         lim = axis_limits(task, int(i), axis)
-        drift = 0.0
+        drift, coupling = 0.0, None
         if axis == "depth" and allowance > 0 and lim is not None:
             drift = surge_speed_limit(task, int(i)) * math.sin(min(float(allowance), math.pi / 2))
-        out.append(EpisodeStart(lim, e0, float(rate), period, drift))
+        if axis == "heading" and lim is not None:
+            coupling = sway_coupling(task, int(i))
+        out.append(EpisodeStart(lim, e0, float(rate), period, drift, coupling))
     return out
 
 
 def bounds_from_starts(starts: Sequence[EpisodeStart], times: np.ndarray) -> np.ndarray:
     """Per-sample lower bounds on |error| (len(starts), len(times)); NaN rows where there is no bound."""
     out = np.full((len(starts), len(times)), np.nan)
-    ok = [k for k, s in enumerate(starts) if s.limits is not None]
-    if not ok:
-        return out
-    a_pos, a_neg = reach([starts[k].limits for k in ok], [starts[k].rate for k in ok], times)  # type: ignore[misc]
     t = np.asarray(times, float)
-    for row, k in enumerate(ok):
-        extra = starts[k].drift * t
-        out[k] = error_lower_bound(starts[k].e0, a_pos[row] + extra, a_neg[row] + extra, period=starts[k].period)
+    for coupled in (False, True):
+        ok = [k for k, s in enumerate(starts) if s.limits is not None and (s.coupling is not None) == coupled]
+        if not ok:
+            continue
+        lims = [starts[k].limits for k in ok]
+        rates = [starts[k].rate for k in ok]
+        if coupled:
+            a_pos, a_neg, _ = _coupled_yaw_reach(lims, [starts[k].coupling for k in ok],  # type: ignore[arg-type,misc]
+                                                 np.array(rates), t)
+        else:
+            a_pos, a_neg = reach(lims, rates, t)  # type: ignore[arg-type]
+        for row, k in enumerate(ok):
+            if not np.all(np.isfinite(a_pos[row])):
+                continue  # a coupled bound that did not stay finite: no bound (NaN)
+            extra = starts[k].drift * t
+            out[k] = error_lower_bound(starts[k].e0, a_pos[row] + extra, a_neg[row] + extra, period=starts[k].period)
     return out
 
 

@@ -16,8 +16,9 @@ from autolycus_mj.envs.bounds import (
     error_lower_bound,
     reach,
     rms_bound,
+    sway_coupling,
 )
-from autolycus_mj.envs.controllers import PIDDepth, allocate_vertical, get_policy, thrust_limits_for
+from autolycus_mj.envs.controllers import PIDDepth, PIDHeading, allocate_vertical, get_policy, thrust_limits_for
 from autolycus_mj.envs.metrics import evaluate_policy, summarize
 
 TIMES = np.arange(601) * 0.1
@@ -67,8 +68,10 @@ def test_axis_limits_use_the_episode_parameters_and_refuse_unmodelled_effects():
     h = axis_limits(task, 0, "heading")
     n_pos = 0.2 * (g["gain_port"] * 1.75 + g["gain_stbd"] * 1.5)  # port ahead, stbd astern
     n_neg = 0.2 * (g["gain_port"] * 1.5 + g["gain_stbd"] * 1.75)
-    assert h is not None and h.push_pos > n_pos  # plus the sway-coupled allowance, the same both ways
-    assert h.push_pos - h.push_neg == pytest.approx(n_pos - n_neg)
+    # the thrusters' yaw moment only: the sway-coupled allowance is added over time (sway_coupling)
+    assert h is not None and h.push_pos == pytest.approx(n_pos) and h.push_neg == pytest.approx(n_neg)
+    cp = sway_coupling(task, 0)
+    assert cp.n_thrust == pytest.approx(max(n_pos, n_neg)) and cp.u0 == pytest.approx(abs(task.nu[0][0]))
     env2 = gym.make("Autolycus-Depth-v1", effects={"current": {"vx": 0.05, "vy": 0.0}}).unwrapped
     env2.reset(seed=7)
     assert axis_limits(env2.task, 0, "depth") is None
@@ -149,28 +152,36 @@ def test_evaluation_reports_the_bound_and_the_excess():
 
 
 def test_no_controller_beats_the_heading_bound():
-    """Heading: PID and a bang-bang turn (full differential thrust towards the target, the short way) on
-    randomised v1 episodes; the bound includes the sway-coupled yaw moment (a sway-free one is beaten by 9 deg)."""
+    """Heading on randomised v1 episodes: the PID, the PID with its rate limit lifted, a bang-bang turn (full
+    differential thrust towards the target, the short way) and a one-sided bang-bang turn (one thruster full
+    ahead: the turn builds surge speed, and with it sway and the Munk moment). The bound includes the sway-coupled
+    yaw moment N_x(t) (a sway-free one is beaten by 9 deg). It holds to 3e-4 rad (0.02 deg): the random start's
+    roll and pitch rates (up to 0.02 rad/s) break the level assumption in the first second, where the sway
+    allowance is still small (the largest breach measured 1.2e-4 rad, all in the first 1.1 s; from 2 s on 1e-6)."""
     env_id, n = "Autolycus-Heading-v1", 8
     venv = gym.make_vec(env_id, num_envs=n, randomize=True)
-    for name in ("pid", "bang-bang"):
+    for name in ("pid", "pid-fast", "bang-bang", "one-sided"):
         obs, info = venv.reset(seed=list(range(6000, 6000 + n)))
         lb = episode_error_bounds(venv.unwrapped.task, np.arange(n), TIMES, "heading")
         assert np.isfinite(lb[:, 0]).sum() >= 3  # most episodes have a bound (NaN where the balance diverges)
-        pid = get_policy("pid", env_id)
+        pid = get_policy("pid", env_id) if name == "pid" else PIDHeading(r_max=0.2, k_psi=0.6)
         errs = [np.abs(info["heading_error"])]
         for _ in range(600):
-            if name == "pid":
+            e = info["heading_error"]
+            if name.startswith("pid"):
                 a, _ = pid.predict(obs)
             else:
-                e = info["heading_error"]
                 a = np.zeros((n, 4), dtype=np.float32)
                 a[:, 0], a[:, 1] = np.sign(e), -np.sign(e)
+                if name == "one-sided":
+                    a[:, 0], a[:, 1] = (e > 0), (e <= 0)
             obs, _, term, _, info = venv.step(a)
             errs.append(np.abs(info["heading_error"]))
         err = np.array(errs).T
         ok = np.isfinite(lb[:, 0])
-        assert np.all(err[ok] >= lb[ok] - 1e-6), (name, float(np.max(lb[ok] - err[ok])))
+        assert np.all(err[ok] >= lb[ok] - 3e-4), (name, float(np.max(lb[ok] - err[ok])))
+        late = TIMES >= 2.0
+        assert np.all(err[ok][:, late] >= lb[ok][:, late] - 1e-6), (name, float(np.max(lb[ok][:, late] - err[ok][:, late])))
     venv.close()
     eps = evaluate_policy(env_id, get_policy("pid", env_id), episodes=2, record=0, env_kwargs={"randomize": True})
     s = summarize(eps)
