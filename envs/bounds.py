@@ -121,6 +121,27 @@ class AxisLimits:
             raise ValueError(f"AxisLimits: push_pos + push_neg must be >= 0 (the force range), got {self}")
 
 
+def _rk4_grid(f: Any, y0: np.ndarray, t_end: float) -> tuple[np.ndarray, np.ndarray]:
+    """RK4 of y' = f(y) from y(0) = y0 to ``t_end`` on a grid of about :data:`_H`: (grid times (K,), states
+    (K, *y0.shape))."""
+    steps = max(1, math.ceil(t_end / _H))
+    h = t_end / steps if t_end > 0 else 0.0
+    ys = np.empty((steps + 1, *y0.shape))
+    ys[0] = y = y0
+    for k in range(steps):
+        k1 = f(y)
+        k2 = f(y + 0.5 * h * k1)
+        k3 = f(y + 0.5 * h * k2)
+        k4 = f(y + h * k3)
+        ys[k + 1] = y = y + h * (k1 + 2 * k2 + 2 * k3 + k4) / 6.0
+    return np.linspace(0.0, t_end, steps + 1), ys
+
+
+def _at(times: np.ndarray, grid_t: np.ndarray, rows: np.ndarray) -> np.ndarray:
+    """Grid values (K, n) of n vehicles interpolated to ``times``: (n, len(times))."""
+    return np.stack([np.interp(times, grid_t, rows[:, j]) for j in range(rows.shape[1])])
+
+
 def _max_displacement(inertia: np.ndarray, quad: np.ndarray, lin: np.ndarray, push: np.ndarray, v0: np.ndarray,
                       times: np.ndarray) -> np.ndarray:
     """x(t) - x0 under M dv/dt = push - D v|v| - L v, v(0) = v0, at the (sorted, >= 0) times; vectorised over
@@ -130,6 +151,7 @@ def _max_displacement(inertia: np.ndarray, quad: np.ndarray, lin: np.ndarray, pu
     def f(v: np.ndarray) -> np.ndarray:
         return (push - quad * v * np.abs(v) - lin * v) / inertia
 
+    # RK4 on (x, v) with x' = v written out (f of v only): half the work of _rk4_grid on the pair
     t_end = float(times[-1]) if len(times) else 0.0
     steps = max(1, math.ceil(t_end / _H))
     h = t_end / steps if t_end > 0 else 0.0
@@ -140,11 +162,10 @@ def _max_displacement(inertia: np.ndarray, quad: np.ndarray, lin: np.ndarray, pu
         k2 = f(v + 0.5 * h * k1)
         k3 = f(v + 0.5 * h * k2)
         k4 = f(v + h * k3)
-        x = x + h * (v + h * (k1 + k2 + k3) / 6.0)  # RK4 on (x, v) with x' = v
+        x = x + h * (v + h * (k1 + k2 + k3) / 6.0)
         v = v + h * (k1 + 2 * k2 + 2 * k3 + k4) / 6.0
         grid_x[k + 1] = x
-    grid_t = np.linspace(0.0, t_end, steps + 1)
-    return np.stack([np.interp(times, grid_t, grid_x[:, j]) for j in range(v.size)])
+    return _at(times, np.linspace(0.0, t_end, steps + 1), grid_x)
 
 
 def reach(limits: AxisLimits | Sequence[AxisLimits], v0: float | Sequence[float],
@@ -199,6 +220,13 @@ def _limit_force(row: np.ndarray, gain: np.ndarray, fwd: np.ndarray, rev: np.nda
     return float(pos.sum()), float(neg.sum())
 
 
+def _thrust_limits(task: Any, i: int, dof: int) -> tuple[float, float]:
+    """Largest + and - generalised force in degree of freedom ``dof`` (row of the thrust matrix) that the
+    thrusters of vehicle ``i`` give, with its episode gains and the task's forward / reverse limits."""
+    return _limit_force(task.vehicle.thrust_matrix()[dof], _gains(task, task.effects[i]),
+                        np.asarray(task.thrust_forward, float), np.asarray(task.thrust_reverse, float))
+
+
 @dataclass(frozen=True)
 class SwayCoupling:
     """What the time-varying sway allowance of assumption 2 needs for one vehicle: ``m_u`` = m - Xud,
@@ -228,26 +256,22 @@ def sway_coupling(task: Any, i: int) -> SwayCoupling:
     """The :class:`SwayCoupling` of vehicle ``i`` of a task with its current (episode) parameters."""
     c, m_rb = task.coefficients[i], task._m_rb
     m, mxg = float(m_rb[0, 0]), abs(float(m_rb[5, 1]))
-    eff = task.effects[i]
-    gain = _gains(task, eff)
-    b = task.vehicle.thrust_matrix()
-    fwd, rev = np.asarray(task.thrust_forward, float), np.asarray(task.thrust_reverse, float)
-    lin = eff.params("linear_damping")
+    lin = task.effects[i].params("linear_damping")
     return SwayCoupling(
         m_u=m - c.Xud, m_v=m - c.Yvd, munk=abs(c.Xud - c.Yvd), nvv=abs(c.Nvv), y_r=abs(c.Yrd) + mxg,
         xuu=-c.Xuu, yvv=-c.Yvv, nrr=-c.Nrr,
         yv=abs(getattr(c, "Yv", 0.0)) + abs(lin.get("Yv", 0.0)),
         nr=abs(getattr(c, "Nr", 0.0)) + abs(lin.get("Nr", 0.0)),
-        x_thrust=max(_limit_force(b[0], gain, fwd, rev)), n_thrust=max(_limit_force(b[5], gain, fwd, rev)),
+        x_thrust=max(_thrust_limits(task, i, 0)), n_thrust=max(_thrust_limits(task, i, 5)),
         u0=abs(float(task.nu[i][0])), v0=abs(float(task.nu[i][1])), r0=abs(float(task.nu[i][5])),
     )
 
 
 def _coupled_yaw_reach(lims: Sequence[AxisLimits], cps: Sequence[SwayCoupling], rate0: np.ndarray,
-                       times: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(a_pos, a_neg, n_x): the heading reach (as :func:`reach`, shapes (n, len(times))) with the sway
-    allowance N_x(t) of assumption 2 added to the yaw moment both ways, and N_x at the times. Rows whose
-    bounds do not stay finite (or whose N_x / A_v / A_r system is singular) are NaN."""
+                       times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(a_pos, a_neg): the heading reach (as :func:`reach`, shapes (n, len(times))) with the sway allowance
+    N_x(t) of assumption 2 added to the yaw moment both ways. Rows whose bounds do not stay finite (or whose
+    N_x / A_v / A_r system is singular) are NaN."""
     def col(objs: Sequence[Any], k: str) -> np.ndarray:
         return np.array([float(getattr(o, k)) for o in objs])
 
@@ -264,7 +288,7 @@ def _coupled_yaw_reach(lims: Sequence[AxisLimits], cps: Sequence[SwayCoupling], 
         q_r = cp["n_thrust"] + cp["nrr"] * r * r + cp["nr"] * r
         return (base + cp["y_r"] * s_v / cp["m_v"] + loop * q_r) / np.where(singular, 1.0, 1.0 - loop)
 
-    def f(y: np.ndarray) -> np.ndarray:
+    def f(y: np.ndarray) -> np.ndarray:  # y = (U, V, R, r+, r-, x+, x-)
         u, v, r, rp, rn = (np.maximum(y[k], 0.0) if k < 3 else y[k] for k in range(5))
         nx = n_x(u, v, r)
         a_r = (cp["n_thrust"] + nx + cp["nrr"] * r * r + cp["nr"] * r) / inertia
@@ -276,28 +300,17 @@ def _coupled_yaw_reach(lims: Sequence[AxisLimits], cps: Sequence[SwayCoupling], 
         return np.stack([du, dv, dr, drp, drn, rp, rn])
 
     rate0 = np.asarray(rate0, float)
-    y = np.stack([cp["u0"], cp["v0"], np.maximum(cp["r0"], np.abs(rate0)), rate0, -rate0,
-                  np.zeros_like(rate0), np.zeros_like(rate0)])
-    t_end = float(times[-1])
-    steps = max(1, math.ceil(t_end / _H))
-    h = t_end / steps if t_end > 0 else 0.0
-    grid = np.zeros((steps + 1, 3, rate0.size))
-    grid[0, 2] = n_x(y[0], y[1], y[2])
+    y0 = np.stack([cp["u0"], cp["v0"], np.maximum(cp["r0"], np.abs(rate0)), rate0, -rate0,
+                   np.zeros_like(rate0), np.zeros_like(rate0)])
     with np.errstate(over="ignore", invalid="ignore"):
-        for k in range(steps):
-            k1 = f(y)
-            k2 = f(y + 0.5 * h * k1)
-            k3 = f(y + 0.5 * h * k2)
-            k4 = f(y + h * k3)
-            y = y + h * (k1 + 2 * k2 + 2 * k3 + k4) / 6.0
-            grid[k + 1, 0], grid[k + 1, 1] = y[5], y[6]
-            grid[k + 1, 2] = n_x(np.maximum(y[0], 0), np.maximum(y[1], 0), np.maximum(y[2], 0))
-    grid_t = np.linspace(0.0, t_end, steps + 1)
-    bad = singular | ~np.all(np.isfinite(grid), axis=(0, 1)) | (grid[:, 2].max(axis=0) > 1e3)
-    out = [np.stack([np.interp(times, grid_t, grid[:, j, v]) for v in range(rate0.size)]) for j in range(3)]
+        grid_t, ys = _rk4_grid(f, y0, float(times[-1]))
+        nx_grid = n_x(*(np.maximum(ys[:, k], 0.0) for k in range(3)))
+    bad = singular | ~np.all(np.isfinite(ys[:, 5:]), axis=(0, 1)) | ~np.all(np.isfinite(nx_grid), axis=0) \
+        | (nx_grid.max(axis=0) > 1e3)
+    out = _at(times, grid_t, ys[:, 5]), _at(times, grid_t, ys[:, 6])
     for o in out:
         o[bad] = np.nan
-    return out[0], out[1], out[2]
+    return out
 
 
 def axis_limits(task: Any, i: int, axis: str) -> AxisLimits | None:
@@ -305,20 +318,16 @@ def axis_limits(task: Any, i: int, axis: str) -> AxisLimits | None:
     "heading") with its current (episode) parameters, or None if an effect outside
     :data:`BOUND_SAFE_EFFECTS` is on. Heading: the thrusters' yaw moment only; the sway allowance that
     :func:`bounds_from_starts` adds over time comes from :func:`sway_coupling`."""
-    eff = task.effects[i]
-    if set(eff.active) - BOUND_SAFE_EFFECTS:
+    if set(task.effects[i].active) - BOUND_SAFE_EFFECTS:
         return None
     c = task.coefficients[i]
-    gain = _gains(task, eff)
-    b = task.vehicle.thrust_matrix()
-    fwd, rev = np.asarray(task.thrust_forward, float), np.asarray(task.thrust_reverse, float)
     m_rb = task._m_rb
     if axis == "depth":
-        fp, fn = _limit_force(b[2], gain, fwd, rev)
+        fp, fn = _thrust_limits(task, i, 2)
         wb = float(task.ballast[i])
         return AxisLimits(float(m_rb[2, 2] - c.Zwd), float(-c.Zww), float(-getattr(c, "Zw", 0.0)), fp + wb, fn - wb)
     if axis == "heading":
-        fp, fn = _limit_force(b[5], gain, fwd, rev)
+        fp, fn = _thrust_limits(task, i, 5)
         return AxisLimits(float(m_rb[5, 5] - c.Nrd), float(-c.Nrr), float(-getattr(c, "Nr", 0.0)), fp, fn)
     raise ValueError(f"axis must be 'depth' or 'heading', got {axis!r}")
 
@@ -339,10 +348,8 @@ class EpisodeStart:
 def surge_speed_limit(task: Any, i: int) -> float:
     """Top |u| of vehicle ``i`` (m/s): the surge terminal speed under full horizontal thrust (the larger of
     ahead and astern, episode gains and coefficients) or its start speed, whichever is larger."""
-    eff, c = task.effects[i], task.coefficients[i]
-    gain = _gains(task, eff)
-    fp, fn = _limit_force(task.vehicle.thrust_matrix()[0], gain, np.asarray(task.thrust_forward, float),
-                          np.asarray(task.thrust_reverse, float))
+    c = task.coefficients[i]
+    fp, fn = _thrust_limits(task, i, 0)
     lin, quad = float(-getattr(c, "Xu", 0.0)), float(-c.Xuu)
     f = max(fp, fn)
     top = (-lin + math.sqrt(lin * lin + 4 * quad * f)) / (2 * quad) if quad > 0 else (f / lin if lin > 0 else math.inf)
@@ -390,8 +397,8 @@ def bounds_from_starts(starts: Sequence[EpisodeStart], times: np.ndarray) -> np.
         lims = [starts[k].limits for k in ok]
         rates = [starts[k].rate for k in ok]
         if coupled:
-            a_pos, a_neg, _ = _coupled_yaw_reach(lims, [starts[k].coupling for k in ok],  # type: ignore[arg-type,misc]
-                                                 np.array(rates), t)
+            a_pos, a_neg = _coupled_yaw_reach(lims, [starts[k].coupling for k in ok],  # type: ignore[arg-type]
+                                              np.array(rates), t)
         else:
             a_pos, a_neg = reach(lims, rates, t)  # type: ignore[arg-type]
         for row, k in enumerate(ok):
