@@ -8,7 +8,9 @@ test (the diagnosis on an eight-thruster vehicle) uses the project's simulator: 
 
 Held-out NRMSE criterion (the one diagnosis.json states in ``fit.holdout_nrmse_summary.definition``):
 reduction = 1 - the geometric mean of NRMSE after / NRMSE before over the held-out (recording, channel) pairs
-where the baseline model's free-run RMS error exceeds 3 noise sigma; over all held-out channels if there is none.
+where the baseline model's free-run RMS error exceeds 3 prediction sigmas (noise and the spread its own start
+estimate's uncertainty gives the prediction); if there is none, 3 noise sigma; over all held-out channels if
+there is still none.
 """
 
 from __future__ import annotations
@@ -45,8 +47,11 @@ CASES = {
 
 
 def _reduction(d) -> float:
+    """The criterion's reduction, for a campaign with a concealed effect: the baseline must miss some held-out
+    channel significantly (by 3 prediction sigmas, else by 3 noise sigma), not be scored on all channels."""
     s = d.fit["holdout_nrmse_summary"]
     assert s["definition"].startswith("held-out NRMSE reduction") and s["channels"]
+    assert not s["basis"].startswith("all channels"), s
     return s["reduction"]
 
 

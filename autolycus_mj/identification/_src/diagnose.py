@@ -97,7 +97,9 @@ class Criteria:
     # (maximum likelihood with unknown per-channel misfit variance); off by default: it down-weights exactly
     # the channels where a missing effect shows (with it on, current, linear damping and CG offset failed)
     reweight_channels: bool = False
-    misfit_sigma: float = 3.0  # held-out channels whose baseline prediction RMS error exceeds this (noise sigma)
+    # held-out channels whose baseline prediction RMS error exceeds this many prediction sigmas (noise and the
+    # spread that the start estimate's uncertainty gives the prediction: fit.holdout_predictions' spread_of)
+    misfit_sigma: float = 3.0
     # an accepted model whose refit stopped at the iteration limit is refitted on (up to polish_max_iter
     # iterations) before it becomes the next round's reference
     polish_accepted: bool = True
@@ -1226,8 +1228,8 @@ def diagnose(
             if full in fv:
                 ent["parameters"][k] = fv[full]
         ent["explanation"] = explain(ent["name"], ent["parameters"], ent["ci"], ent["identified_parameters"])
-    free_before, free_after, free_thesis = holdout_predictions(ev, hold_idx, [(c0, e0), (c1, e1), (base, Effects())],
-                                                               windows)
+    free_before, free_after, free_thesis, spread = holdout_predictions(
+        ev, hold_idx, [(c0, e0), (c1, e1), (base, Effects())], windows, spread_of=0)
     nr_before = nrmse(ev, free_before, hold_idx, windows)
     nr_after = nrmse(ev, free_after, hold_idx, windows)
     nr_thesis = nrmse(ev, free_thesis, hold_idx, windows)
@@ -1236,7 +1238,7 @@ def diagnose(
         return {rn: {c: (1 - a[rn][c] / b[rn][c]) if b[rn][c] and math.isfinite(b[rn][c]) else None for c in b[rn]}
                 for rn in b}
 
-    summary = _nrmse_summary(ev, hold_idx, windows, free_before, nr_before, nr_after, crit)
+    summary = _nrmse_summary(ev, hold_idx, windows, free_before, nr_before, nr_after, crit, spread)
     fit_section = {
         "holdout_nrmse_summary": summary,
         "holdout": [ev.recs[i].name for i in hold_idx],
@@ -1286,17 +1288,23 @@ NRMSE_CRITERION = (
     "held-out NRMSE reduction = 1 - the geometric mean of NRMSE after / NRMSE before (each channel one vote: a "
     "channel no model predicts, with a large NRMSE in both, cannot mask the others), over the held-out "
     "(recording, channel) pairs where the baseline model's prediction misfit is significant (RMS error > "
-    "{k:g} noise sigma; a model that explains the data leaves about 1 sigma); NRMSE = RMS(simulated - measured) / "
+    "{k:g} prediction sigma, the prediction sigma = sqrt(noise sigma^2 + the mean square spread of the baseline's "
+    "prediction over the uncertainty of its own start estimate): a model that explains the data leaves about 1 "
+    "sigma, and a channel that its start does not pin down is no evidence of missing physics); if there is none, "
+    "over the pairs whose RMS error exceeds {k:g} noise sigma; NRMSE = RMS(simulated - measured) / "
     "peak-to-peak of the measurement (at least 4 sigma); if no held-out channel has such a misfit, over all of them"
 )
 
 
 def _rms_sigma(ev: Evaluator, states: dict[int, np.ndarray | None], recs: Sequence[int],
-               windows: dict[int, tuple[float, float]]) -> dict[str, dict[str, float]]:
-    """Free-run RMS error in units of each channel's noise sigma, per recording and channel."""
+               windows: dict[int, tuple[float, float]],
+               spread: dict[int, np.ndarray | None] | None = None) -> dict[str, dict[str, float]]:
+    """Free-run RMS error in units of each channel's noise sigma, per recording and channel; with ``spread``
+    (``fit.holdout_predictions(..., spread_of=)``) in units of the prediction's sigma, sqrt(noise^2 + mean spread^2)."""
     out: dict[str, dict[str, float]] = {}
     for r in recs:
         p, s = ev.recs[r], states.get(r)
+        sp = spread.get(r) if spread is not None else None
         sel = np.ones(len(p.t), bool)
         if r in windows:
             sel = (p.t >= windows[r][0]) & (p.t <= windows[r][1])
@@ -1310,21 +1318,35 @@ def _rms_sigma(ev: Evaluator, states: dict[int, np.ndarray | None], recs: Sequen
             e = s[m, i] - p.y[m, i]
             if c in ("phi", "theta", "psi"):
                 e = wrap(e)
-            d[c] = float(np.sqrt(np.mean(e**2)) / p.sigma[c])
+            var = p.sigma[c] ** 2
+            if spread is not None:
+                if sp is None:  # a sigma point diverged: the start does not pin the prediction at all
+                    d[c] = math.nan
+                    continue
+                var += float(np.nanmean(sp[m, i] ** 2))
+            d[c] = float(np.sqrt(np.mean(e**2) / var))
         out[p.name] = d
     return out
 
 
 def _nrmse_summary(ev: Evaluator, hold_idx: Sequence[int], windows: dict[int, tuple[float, float]],
                    free_before: dict[int, np.ndarray | None], nr_before: dict, nr_after: dict,
-                   crit: Criteria) -> dict[str, Any]:
+                   crit: Criteria, spread: dict[int, np.ndarray | None] | None = None) -> dict[str, Any]:
     """The held-out NRMSE criterion (:data:`NRMSE_CRITERION`): the channels the baseline gets wrong, and how
     much of their NRMSE the final model removes."""
     rs = _rms_sigma(ev, free_before, hold_idx, windows)
-    pairs = [(rn, c) for rn in rs for c in rs[rn]
-             if math.isfinite(rs[rn][c]) and rs[rn][c] > crit.misfit_sigma
-             and math.isfinite(nr_before[rn][c]) and math.isfinite(nr_after[rn][c])]
+    ri = _rms_sigma(ev, free_before, hold_idx, windows, spread)
+
+    def beyond(units: dict[str, dict[str, float]]) -> list[tuple[str, str]]:
+        return [(rn, c) for rn in units for c in units[rn]
+                if math.isfinite(units[rn][c]) and units[rn][c] > crit.misfit_sigma
+                and math.isfinite(nr_before[rn][c]) and math.isfinite(nr_after[rn][c])]
+
+    pairs = beyond(ri)
     basis = "misfit channels"
+    if not pairs:  # the start's spread covers every misfit: the channels beyond the noise are the best evidence
+        pairs = beyond(rs)
+        basis = "noise-level misfit channels (none beyond the prediction sigma)"
     if not pairs:  # the baseline already predicts every held-out channel to within the threshold
         basis = "all channels (no held-out channel with a significant baseline misfit)"
         pairs = [(rn, c) for rn in rs for c in rs[rn]
@@ -1338,6 +1360,7 @@ def _nrmse_summary(ev: Evaluator, hold_idx: Sequence[int], windows: dict[int, tu
         "basis": basis,
         "channels": [f"{rn}/{c}" for rn, c in pairs],
         "baseline_rms_sigma": rs,
+        "baseline_rms_prediction_sigma": ri,
         "mean_nrmse_before": b, "mean_nrmse_after": a,
         "reduction": (1 - gm) if gm is not None else None,
         "reduction_of_mean": (1 - a / b) if (a is not None and b) else None,

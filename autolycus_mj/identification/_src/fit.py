@@ -347,8 +347,17 @@ def estimate_starts(ev: Evaluator, recs: Sequence[int], models: Sequence[tuple[C
     each model that is scored. Not used to start the fits of the fitted recordings: under a wrong starting
     model it fits the model's error into the unmeasured components (measured: a 30 % wrong Xuu then ended at
     -42.4 instead of -39.9)."""
+    return [st for st, _ in _start_fits(ev, recs, models, seconds=seconds, max_iter=max_iter)]
+
+
+def _start_fits(ev: Evaluator, recs: Sequence[int], models: Sequence[tuple[Coefficients, Effects]], *,
+                seconds: float = START_WINDOW, max_iter: int = 8, spread: bool = False,
+                ) -> list[tuple[dict[int, np.ndarray], dict[int, list[np.ndarray]]]]:
+    """:func:`estimate_starts`, and with ``spread`` also each start's sigma points: the estimate moved by one
+    standard deviation along each principal axis of its covariance (the Gauss-Newton (J^T J)^-1 of the start
+    window's fit, measurement priors included), per model and recording."""
     if not recs:
-        return [{} for _ in models]
+        return [({}, {}) for _ in models]
     copies = ev.add_init_copies(recs, seconds)
     gens, spaces = [], []
     for c, e in models:
@@ -360,7 +369,30 @@ def estimate_starts(ev: Evaluator, recs: Sequence[int], models: Sequence[tuple[C
     out = []
     for sp, res in zip(spaces, results, strict=True):
         st = initial_states(sp, res.x, ev) if res.success else {}
-        out.append({r: st[c] for r, c in zip(recs, copies, strict=True) if c in st})
+        points: dict[int, list[np.ndarray]] = {}
+        if spread and res.success and res.J is not None:
+            for r, cp in zip(recs, copies, strict=True):
+                if cp not in st:
+                    continue
+                mine = [i for i, d in enumerate(sp.defs) if d.rec == cp]
+                cols = np.array([i for i in mine if res.free[i]], int)
+                points[r] = []
+                if cols.size:
+                    jc = res.J[:, cols]
+                    lam, vec = np.linalg.eigh(np.linalg.pinv(jc.T @ jc, hermitian=True))
+                    for k in range(cols.size):
+                        if lam[k] > 0 and math.isfinite(float(lam[k])):
+                            x = res.x.copy()
+                            x[cols] += math.sqrt(float(lam[k])) * vec[:, k]
+                            points[r].append(initial_states(sp, x, ev)[cp])
+                # components the start window does not see (pruned as insensitive) keep their prior's spread
+                for i in mine:
+                    d = sp.defs[i]
+                    if i in res.insensitive and d.prior_sigma:
+                        x = res.x.copy()
+                        x[i] += d.prior_sigma / d.scale
+                        points[r].append(initial_states(sp, x, ev)[cp])
+        out.append(({r: st[c] for r, c in zip(recs, copies, strict=True) if c in st}, points))
     return out
 
 
@@ -369,7 +401,8 @@ HOLDOUT_HORIZON = 60.0  # s: held-out recordings are predicted in windows of abo
 
 def holdout_predictions(ev: Evaluator, recs: Sequence[int], models: Sequence[tuple[Coefficients, Effects]],
                         windows: dict[int, tuple[float, float]] | None = None, *,
-                        horizon: float = HOLDOUT_HORIZON) -> list[dict[int, np.ndarray | None]]:
+                        horizon: float = HOLDOUT_HORIZON, spread_of: int | None = None,
+                        ) -> list[dict[int, np.ndarray | None]]:
     """Each model's prediction of the held-out recordings ``recs`` (their part ``windows[r]`` where given, NaN
     elsewhere): every recording is cut into windows of about ``horizon`` s, each window's start state is
     estimated from its own first :data:`START_WINDOW` s under that model (:func:`estimate_starts`) and the
@@ -380,18 +413,33 @@ def holdout_predictions(ev: Evaluator, recs: Sequence[int], models: Sequence[tup
     slow effects instead (measured on a campaign with buoyancy_depth concealed: the held-out NRMSE reduction
     fell from 34 % with 30 s windows to 17 % with 20 s). A channel no model can predict (the heading of a
     straight run) is left to the scoring, which gives each channel one vote. Returns, per model,
-    recording -> (K, 12) states (None: a window diverged)."""
+    recording -> (K, 12) states (None: a window diverged).
+
+    ``spread_of``: the index of a model whose *start spread* is appended as one more such dict: how far its
+    prediction moves within the uncertainty of its start estimates alone, the (K, 12) standard deviation over
+    the starts' sigma points (:func:`_start_fits`; linearised: the root sum of squares of each sigma point's
+    deviation, angles wrapped; None where a run diverged). A model that is right still misses a held-out
+    channel by about sqrt(noise^2 + spread^2): a start that a 10 s window pins to 1 mm/s in sway carries this
+    vehicle's heading ~3 deg in a minute at cruise speed, which is no evidence of missing physics."""
     from .batch import Job
 
     wins = {r: ev.add_window_copies(r, horizon, (windows or {}).get(r)) for r in recs}
     flat = [w for r in recs for w, _, _ in wins[r]]
-    starts = estimate_starts(ev, flat, models)
+    fits = _start_fits(ev, flat, models, spread=spread_of is not None)
     jobs = [Job(w, c, e, st[w][:6] if w in st else None, st[w][6:] if w in st else None, anchor=False)
-            for (c, e), st in zip(models, starts, strict=True) for w in flat]
+            for (c, e), (st, _) in zip(models, fits, strict=True) for w in flat]
+    extra: list[tuple[int, int]] = []  # (window, sigma point) of the spread runs after the models' runs
+    if spread_of is not None:
+        (coef, eff), (st, points) = models[spread_of], fits[spread_of]
+        for w in flat:
+            for k, x0 in enumerate(points.get(w, []) if w in st else []):
+                jobs.append(Job(w, coef, eff, x0[:6], x0[6:], anchor=False))
+                extra.append((w, k))
     res = ev.run(jobs)
+    n = len(models) * len(flat)
+    sims_of = [dict(zip(flat, res[m * len(flat):(m + 1) * len(flat)], strict=True)) for m in range(len(models))]
     out: list[dict[int, np.ndarray | None]] = []
-    for m in range(len(models)):
-        sims = dict(zip(flat, res[m * len(flat):(m + 1) * len(flat)], strict=True))
+    for sims in sims_of:
         d: dict[int, np.ndarray | None] = {}
         for r in recs:
             p = ev.recs[r]
@@ -412,6 +460,28 @@ def holdout_predictions(ev: Evaluator, recs: Sequence[int], models: Sequence[tup
                 full[k0:k1] = s
             d[r] = full
         out.append(d)
+    if spread_of is not None:
+        devs: dict[int, list[np.ndarray | None]] = {}
+        for (w, _), sim in zip(extra, res[n:], strict=True):
+            base = sims_of[spread_of][w]
+            devs.setdefault(w, []).append(None if sim is None or base is None else sim - base)
+        ang = [STATE_INDEX[a] for a in ("phi", "theta", "psi")]
+        spread: dict[int, np.ndarray | None] = {}
+        for r in recs:
+            sd: np.ndarray | None = np.full((len(ev.recs[r].t), 12), np.nan)
+            for w, k0, k1 in wins[r]:
+                dv = devs.get(w, [])
+                if sd is None or sims_of[spread_of][w] is None or any(x is None for x in dv):
+                    sd = None
+                    continue
+                if not dv:
+                    sd[k0:k1] = 0.0
+                    continue
+                dev = np.stack([x for x in dv if x is not None])
+                dev[..., ang] = wrap(dev[..., ang])
+                sd[k0:k1] = np.sqrt(np.sum(dev**2, axis=0))
+            spread[r] = sd
+        out.append(spread)
     return out
 
 
