@@ -33,14 +33,26 @@ class HeadingTask(TaskCore):
     )
     ERROR_KEY: ClassVar[str] = "heading_error"
     DEFAULT_PRECISION: ClassVar[float] = 5.0 * DEG  # rad
+    LARGE_TURN: ClassVar[float] = 150.0 * DEG  # rad: the smallest initial error of a large_turn_prob episode
 
-    def __init__(self, n: int = 1, *, heading_weight: float = 1.0, speed_range: tuple[float, float] = (0.05, 0.25),
-                 zero_speed_prob: float = 0.0, **kwargs: Any) -> None:
+    def __init__(self, n: int = 1, *, heading_weight: float = 1.0, heading_power: float = 1.0,
+                 speed_range: tuple[float, float] = (0.05, 0.25), zero_speed_prob: float = 0.0,
+                 large_turn_prob: float = 0.0, **kwargs: Any) -> None:
         self.heading_weight = float(heading_weight)
+        self.heading_power = float(heading_power)
+        if not (math.isfinite(self.heading_power) and 0.5 <= self.heading_power <= 4.0):
+            raise ValueError(f"heading_power={heading_power!r}: must be in [0.5, 4] (1: |error|, 2: squared error)")
+        self.large_turn_prob = float(large_turn_prob)
+        if not 0.0 <= self.large_turn_prob <= 1.0:
+            raise ValueError(f"large_turn_prob={large_turn_prob!r}: must be a probability in [0, 1]")
         super().__init__(n, speed_range=speed_range, zero_speed_prob=zero_speed_prob, **kwargs)
 
     def _sample_targets(self, rng: np.random.Generator, eta0: np.ndarray) -> tuple[float, float, float]:
         e0 = rng.uniform(-math.pi, math.pi)
+        # a turn of 150-180 deg (the same sign) with probability large_turn_prob; 0 draws nothing more, so the
+        # default episodes are unchanged
+        if self.large_turn_prob > 0.0 and rng.uniform() < self.large_turn_prob:
+            e0 = math.copysign(rng.uniform(self.LARGE_TURN, math.pi), e0)
         psi_cmd = float(frames.wrap_angle(eta0[5] + e0))
         return float(eta0[2]), psi_cmd, self.sample_speed(rng)
 
@@ -55,7 +67,7 @@ class HeadingTask(TaskCore):
         e_psi = np.asarray(frames.wrap_angle(self.target_heading - eta[:, 5]))
         e_z = self.target_depth - eta[:, 2]
         terms = {
-            "reward_heading": -self.heading_weight * np.abs(e_psi) / math.pi,
+            "reward_heading": -self.heading_weight * (np.abs(e_psi) / math.pi) ** self.heading_power,
             "reward_precision": w["precision"] * np.exp(-((e_psi / self.precision_scale) ** 2)),
             "reward_depth": -w["depth"] * np.minimum(np.abs(e_z), self.depth_error_clip),
             **self.common_terms(eta, nu, action, terminated),
@@ -116,7 +128,7 @@ class HeadingEnv(AutolycusEnv):
     The sum of the terms below, each in `info` (`reward == sum(info[k] for k in HeadingEnv.REWARD_TERMS)`).
     With e_psi = wrap(target heading - psi) and e_z = depth to hold - z (true state):
 
-    - *reward_heading* = -`heading_weight` x |e_psi| / pi (default 1: in [-1, 0]);
+    - *reward_heading* = -`heading_weight` x (|e_psi| / pi)^`heading_power` (default 1 and 1: in [-1, 0]);
     - *reward_precision* = `precision_weight` x exp(-(e_psi / `precision_scale`)^2) (default 1 and 5 deg);
     - *reward_depth* = -`depth_weight` x min(|e_z|, `depth_error_clip`) (default 0.2 per m, 5 m);
     - *reward_attitude*, *reward_speed*, *reward_effort*, *reward_alive*, *reward_termination*: as in
@@ -126,6 +138,8 @@ class HeadingEnv(AutolycusEnv):
     As in `Autolycus-Depth-v0` (depth z0 ~ U(`depth_range`), heading psi0 ~ U(-180, 180) deg, small random
     attitude and velocities; the same `randomize=True` distribution). The depth to hold is z0; the target
     heading is wrap(psi0 + e0), e0 ~ U(-180, 180) deg; the commanded speed ~ U(`speed_range`) (0.05-0.25 m/s).
+    With `large_turn_prob` > 0 (a training option: turns near 180 deg, where the shorter way flips side, are
+    rare under the uniform draw), e0 is redrawn with that probability as sign(e0) x U(150, 180) deg.
 
     ## Episode End
     ### Termination
@@ -147,6 +161,8 @@ class HeadingEnv(AutolycusEnv):
     | `speed_range`     | (float, float) | `(0.05, 0.25)` | commanded forward speed range, m/s               |
     | `zero_speed_prob` | float          | `0.0`          | probability of a zero speed command              |
     | `heading_weight`  | float          | `1.0`          | weight of *reward_heading* (per pi rad of error) |
+    | `heading_power`   | float          | `1.0`          | exponent of *reward_heading* (2: squared error)  |
+    | `large_turn_prob` | float          | `0.0`          | probability of an initial error of 150-180 deg   |
     | `precision_scale` | float          | 5 deg          | width of *reward_precision*, rad                 |
 
     The batched version: `gymnasium.make_vec("Autolycus-Heading-v1", num_envs=N)`

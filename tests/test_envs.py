@@ -237,6 +237,33 @@ def test_reward_terms_signs_and_precision_bonus():
     assert t_term["reward_effort"] == pytest.approx(-0.05)
 
 
+def test_heading_training_options_shape_reward_and_starts_only_when_set():
+    """heading_power and large_turn_prob (training options): at their defaults the episodes and rewards are
+    the task's own, bit for bit; heading_power 2 squares the error term; large_turn_prob 1 starts every
+    episode 150-180 deg off; out-of-range values are refused naming the argument."""
+    plain = _make("Autolycus-Heading-v0")
+    default = _make("Autolycus-Heading-v0", heading_power=1.0, large_turn_prob=0.0)
+    squared = _make("Autolycus-Heading-v0", heading_power=2.0)
+    large = _make("Autolycus-Heading-v0", large_turn_prob=1.0)
+    a = np.array([0.6, -0.4, 0.1, 0.0])
+    for s in range(6):
+        o1, i1 = plain.reset(seed=s)
+        o2, i2 = default.reset(seed=s)
+        o3, _ = squared.reset(seed=s)
+        assert np.array_equal(o1, o2) and np.array_equal(o1, o3) and i1["heading_error"] == i2["heading_error"]
+        _, r1, *_, j1 = plain.step(a)
+        _, r2, *_, j2 = default.step(a)
+        _, _, *_, j3 = squared.step(a)
+        assert r1 == r2 and j1["reward_heading"] == j2["reward_heading"]
+        e = abs(j1["heading_error"]) / math.pi
+        assert j1["reward_heading"] == pytest.approx(-e) and j3["reward_heading"] == pytest.approx(-(e**2))
+        _, il = large.reset(seed=s)
+        assert 150.0 <= math.degrees(abs(il["heading_error"])) <= 180.0
+    for bad in ({"heading_power": 0.0}, {"heading_power": math.nan}, {"large_turn_prob": 1.5}):
+        with pytest.raises(ValueError, match=next(iter(bad))):
+            _make("Autolycus-Heading-v0", **bad)
+
+
 # ------------------------------------------------------------------ actions
 @pytest.mark.parametrize("env_id", IDS)
 @pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])

@@ -700,3 +700,51 @@ def test_init_policy_refusals(tmp_path: Path) -> None:
     with pytest.raises(ConfigError, match="observation normalisation"):
         train(_tiny(init_policy="ppo", policy_kwargs={"net_arch": [64, 64]}, normalize=False), tmp_path / "c",
               progress=False, verbose=0)
+
+
+# ------------------------------------------------------------------ derived angle inputs (training/features.py)
+def test_angle_features_train_store_and_reload_with_the_same_actions(tmp_path: Path) -> None:
+    """``policy_kwargs.angle_features = ["heading_error"]``: the network's input gains atan2 of the normalised
+    sin/cos pair, which jumps at +-180 deg; the spec records the pair; the reloaded policy acts as the
+    in-memory one; a spec whose pair points outside the observation, or an unknown name, is refused."""
+    import shutil
+
+    from autolycus_mj.training import storage
+    from autolycus_mj.training.features import AngleFeaturesExtractor
+    from autolycus_mj.training.policies import PolicyLoadError, PPOPredictor, load_policy
+    from autolycus_mj.training.train import train
+
+    tiny = {**TINY, "env_kwargs": {"max_episode_steps": 50}}
+    cfg = resolve_config(HEADING, overrides={**tiny, "policy_kwargs": {"net_arch": [8], "angle_features": ["heading_error"]}})
+    res = train(cfg, tmp_path / "run", progress=False, verbose=0)
+    assert isinstance(res.model.policy.features_extractor, AngleFeaturesExtractor)
+    spec = json.loads((res.run_dir / "policy.json").read_text())
+    names = gymnasium.make(HEADING).unwrapped.OBS_NAMES
+    (pair,) = spec["policy"]["angle_features"]
+    assert names[pair["sin"]] == "sin_heading_error" and names[pair["cos"]] == "cos_heading_error"
+    env = gymnasium.make(HEADING, randomize=True)
+    obs = np.stack([env.reset(seed=tconfig.EVAL_SEED_BASE + k)[0] for k in range(8)])
+    loaded = load_policy(str(res.run_dir), HEADING)
+    mem, _ = PPOPredictor.from_model(res.model, res.vecnormalize, env_id=HEADING).predict(obs)
+    np.testing.assert_allclose(loaded.predict(obs)[0], mem, rtol=0, atol=1e-6)
+    # the feature itself: the angle of the pair, a jump of 2 across the negative cos axis
+    import torch
+
+    ext = res.model.policy.features_extractor
+    x = torch.zeros((2, len(names)))
+    x[:, pair["cos"]] = -1.0
+    x[0, pair["sin"]], x[1, pair["sin"]] = 1e-3, -1e-3
+    f = ext(x)
+    assert f.shape == (2, len(names) + 1) and float(f[0, -1]) > 0.99 and float(f[1, -1]) < -0.99
+    # refusals: an index outside the observation; a name with no sin/cos pair in the observation
+    bad = tmp_path / "bad"
+    shutil.copytree(res.run_dir, bad)
+    spec["policy"]["angle_features"] = [{"sin": 15, "cos": 99}]
+    (bad / "policy.json").write_text(json.dumps(spec))
+    with pytest.raises(PolicyLoadError, match="angle_features"):
+        storage.read_spec(bad / "policy.json")
+    with pytest.raises(ValueError, match="no 'sin_depth_error'"):
+        train(resolve_config(HEADING, overrides={**tiny, "policy_kwargs": {"angle_features": ["depth_error"]}}),
+              tmp_path / "run2", progress=False, verbose=0)
+    with pytest.raises(ConfigError, match="angle_features"):
+        resolve_config(HEADING, overrides={**tiny, "policy_kwargs": {"angle_features": "heading_error"}})

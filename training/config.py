@@ -84,7 +84,7 @@ DEFAULTS: dict[str, Any] = {
     "residual": None,
 }
 
-POLICY_KWARGS_KEYS = ("net_arch", "activation_fn", "log_std_init", "ortho_init")
+POLICY_KWARGS_KEYS = ("net_arch", "activation_fn", "log_std_init", "ortho_init", "angle_features")
 
 
 def _suggest(word: str, choices: Any) -> str:
@@ -262,6 +262,11 @@ def _validate(v: dict[str, Any], where: str) -> None:
         raise ConfigError(f"{where}: key 'policy_kwargs.log_std_init' = {pk['log_std_init']!r}: must be in [-10, 5]")
     if "ortho_init" in pk and not isinstance(pk["ortho_init"], bool):
         raise ConfigError(f"{where}: key 'policy_kwargs.ortho_init' = {pk['ortho_init']!r}: must be true or false")
+    af = pk.get("angle_features", [])
+    if not (isinstance(af, list) and all(isinstance(n, str) and n.isidentifier() for n in af)
+            and len(set(af)) == len(af)):
+        raise ConfigError(f"{where}: key 'policy_kwargs.angle_features' = {af!r}: must be a list of distinct "
+                          "observation base names (N for the pair sin_N, cos_N; training/features.py)")
 
     norm = v["normalize"]
     if not isinstance(norm, Mapping):

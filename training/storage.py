@@ -101,6 +101,8 @@ _TEMP = re.compile(r"^\..+\.tmp")  # autolycus_mj.atomic's temporary files: .<st
 
 ACTIVATIONS = ("tanh", "relu", "elu", "leaky_relu")
 POLICY_CLASSES = ("ActorCriticPolicy",)  # SB3's "MlpPolicy" for PPO
+ARCH_KEYS = frozenset({"class", "net_arch", "activation_fn", "ortho_init", "log_std_init", "use_sde", "squash_output",
+                       "share_features_extractor", "normalize_images", "angle_features"})
 
 
 class PolicyLoadError(ValueError):
@@ -201,13 +203,18 @@ def policy_arch(policy: Any) -> dict[str, Any]:
 
     if type(policy) is not ActorCriticPolicy:
         raise PolicyLoadError(f"only SB3 ActorCriticPolicy (MlpPolicy) can be stored, got {type(policy).__name__}")
+    from .features import AngleFeaturesExtractor
+
     p = policy._get_constructor_parameters()
-    if p["features_extractor_class"] is not FlattenExtractor or p.get("features_extractor_kwargs"):
-        raise PolicyLoadError("only the FlattenExtractor (MlpPolicy) can be stored")
+    angle: list[dict[str, int]] | None = None
+    if p["features_extractor_class"] is AngleFeaturesExtractor:  # derived angle inputs (training/features.py)
+        angle = [{"sin": int(a), "cos": int(b)} for a, b in p["features_extractor_kwargs"]["pairs"]]
+    elif p["features_extractor_class"] is not FlattenExtractor or p.get("features_extractor_kwargs"):
+        raise PolicyLoadError("only the FlattenExtractor (MlpPolicy) or the AngleFeaturesExtractor can be stored")
     arch = p["net_arch"]
     net_arch: Any = {k: [int(n) for n in v] for k, v in arch.items()} if isinstance(arch, dict) else [
         int(n) for n in (arch or [])]
-    return {
+    out = {
         "class": "ActorCriticPolicy",
         "net_arch": net_arch,
         "activation_fn": _activation_name(p["activation_fn"]),
@@ -218,6 +225,9 @@ def policy_arch(policy: Any) -> dict[str, Any]:
         "share_features_extractor": bool(policy.share_features_extractor),
         "normalize_images": bool(policy.normalize_images),
     }
+    if angle is not None:
+        out["angle_features"] = angle
+    return out
 
 
 def _check_arch(a: Any, where: str) -> dict[str, Any]:
@@ -240,6 +250,9 @@ def _check_arch(a: Any, where: str) -> dict[str, Any]:
             raise PolicyLoadError(f"{where}: policy.{key} must be true or false, got {a.get(key)!r}")
     if a["use_sde"] or a["squash_output"]:
         raise PolicyLoadError(f"{where}: gSDE / squashed outputs are not supported")
+    unknown = sorted(set(a) - ARCH_KEYS)
+    if unknown:
+        raise PolicyLoadError(f"{where}: unknown key 'policy.{unknown[0]}' (valid: {', '.join(sorted(ARCH_KEYS))})")
     lsi = a.get("log_std_init")
     if not isinstance(lsi, int | float) or isinstance(lsi, bool) or not math.isfinite(lsi):
         raise PolicyLoadError(f"{where}: policy.log_std_init must be a finite number, got {lsi!r}")
@@ -419,6 +432,13 @@ def read_spec(spec_path: str | Path) -> dict[str, Any]:
     spec["_action_space"] = space_from_json(spec.get("action_space"), f"{where}: action_space")
     n_obs = int(np.prod(spec["_observation_space"].shape))
     spec["_obs_stats"] = _check_obs_stats(spec.get("obs_normalization"), n_obs, where)
+    if "angle_features" in spec["policy"]:
+        from .features import check_angle_features
+
+        try:
+            spec["policy"]["angle_features"] = check_angle_features(spec["policy"]["angle_features"], n_obs, where)
+        except ValueError as exc:
+            raise PolicyLoadError(str(exc)) from exc
     w = spec.get("weights")
     if not isinstance(w, Mapping) or not isinstance(w.get("file"), str) or not isinstance(w.get("sha256"), str):
         raise PolicyLoadError(f"{where}: 'weights' must name the file and its sha256")
@@ -453,12 +473,18 @@ def build_policy(spec: Mapping[str, Any]) -> Any:
     a = spec["policy"]
     arch = a["net_arch"]
     net_arch = {k: list(v) for k, v in arch.items()} if isinstance(arch, Mapping) else list(arch)
+    extractor: dict[str, Any] = {}
+    if "angle_features" in a:  # derived angle inputs, no weights (training/features.py; checked by read_spec)
+        from .features import AngleFeaturesExtractor
+
+        extractor = {"features_extractor_class": AngleFeaturesExtractor,
+                     "features_extractor_kwargs": {"pairs": [[f["sin"], f["cos"]] for f in a["angle_features"]]}}
     with torch.random.fork_rng(devices=[]):  # the throw-away initial weights must not move the global RNG
         policy = ActorCriticPolicy(
             spec["_observation_space"], spec["_action_space"], lambda _: 0.0, net_arch=net_arch,
             activation_fn=_activation_class(a["activation_fn"]), ortho_init=a["ortho_init"],
             log_std_init=float(a["log_std_init"]), share_features_extractor=a["share_features_extractor"],
-            normalize_images=a["normalize_images"],
+            normalize_images=a["normalize_images"], **extractor,
         )
     try:
         policy.load_state_dict(tensors, strict=True)

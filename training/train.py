@@ -383,6 +383,14 @@ def _train_locked(
         pk["activation_fn"] = act[pk.get("activation_fn", "tanh")]
         if isinstance(pk.get("net_arch"), dict):
             pk["net_arch"] = {k: list(v) for k, v in pk["net_arch"].items()}
+        if pk.get("angle_features"):  # derived inputs inside the network (training/features.py)
+            from .features import AngleFeaturesExtractor, angle_pairs, obs_names_of
+
+            pairs = angle_pairs(pk.pop("angle_features"), obs_names_of(cfg.env_id), f"config for {cfg.env_id}")
+            pk["features_extractor_class"] = AngleFeaturesExtractor
+            pk["features_extractor_kwargs"] = {"pairs": [[f["sin"], f["cos"]] for f in pairs]}
+        else:
+            pk.pop("angle_features", None)
         lr = _linear(cfg.learning_rate) if cfg.lr_schedule == "linear" else cfg.learning_rate
         model = PPO(
             "MlpPolicy", venv, learning_rate=lr, n_steps=cfg.n_steps, batch_size=cfg.batch_size,
