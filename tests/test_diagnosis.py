@@ -88,6 +88,13 @@ def test_concealed_effect_is_named_first(name, tmp_path):
             assert abs(p[k] - v) < 0.25 * abs(v), (k, p)
     assert d.effects[0]["explanation"] and d.effects[0]["ci"]
     assert _reduction(d) >= 0.5, d.fit["holdout_nrmse_summary"]
+    # the prediction sigma includes the start's spread: never below the noise, and above it somewhere (the
+    # heading of an open-loop unstable vehicle always moves with its start)
+    s = d.fit["holdout_nrmse_summary"]
+    noise, pred = s["baseline_rms_sigma"], s["baseline_rms_prediction_sigma"]
+    pairs = [(noise[r][c], pred[r][c]) for r in noise for c in noise[r] if math.isfinite(pred[r][c])]
+    assert pairs and all(p <= n * (1 + 1e-12) for n, p in pairs)
+    assert any(p < 0.9 * n for n, p in pairs), pairs
 
 
 @pytest.mark.slow
