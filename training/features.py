@@ -23,7 +23,8 @@ import math
 from collections.abc import Mapping, Sequence
 from typing import Any
 
-__all__ = ["angle_pairs", "check_angle_features", "obs_names_of"]  # + AngleFeaturesExtractor (lazy: torch)
+# + AngleFeaturesExtractor (lazy: it imports torch)
+__all__ = ["angle_pairs", "check_angle_features", "extractor_kwargs", "obs_names_of"]
 
 _EXTRACTOR: type | None = None
 
@@ -101,3 +102,10 @@ def obs_names_of(env_id: str) -> tuple[str, ...]:
         raise ValueError(f"{env_id}: its env has no OBS_NAMES, so policy_kwargs.angle_features cannot name "
                          "observations")
     return tuple(names)
+
+
+def extractor_kwargs(pairs: Sequence[Mapping[str, int]]) -> dict[str, Any]:
+    """The SB3 policy keyword arguments that build the extractor of ``pairs`` ({sin, cos} indices): the same for
+    training (train.py) and for rebuilding a stored policy (storage.build_policy)."""
+    return {"features_extractor_class": _extractor_class(),
+            "features_extractor_kwargs": {"pairs": [[int(f["sin"]), int(f["cos"])] for f in pairs]}}

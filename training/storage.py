@@ -475,10 +475,9 @@ def build_policy(spec: Mapping[str, Any]) -> Any:
     net_arch = {k: list(v) for k, v in arch.items()} if isinstance(arch, Mapping) else list(arch)
     extractor: dict[str, Any] = {}
     if "angle_features" in a:  # derived angle inputs, no weights (training/features.py; checked by read_spec)
-        from .features import AngleFeaturesExtractor
+        from .features import extractor_kwargs
 
-        extractor = {"features_extractor_class": AngleFeaturesExtractor,
-                     "features_extractor_kwargs": {"pairs": [[f["sin"], f["cos"]] for f in a["angle_features"]]}}
+        extractor = extractor_kwargs(a["angle_features"])
     with torch.random.fork_rng(devices=[]):  # the throw-away initial weights must not move the global RNG
         policy = ActorCriticPolicy(
             spec["_observation_space"], spec["_action_space"], lambda _: 0.0, net_arch=net_arch,

@@ -384,11 +384,10 @@ def _train_locked(
         if isinstance(pk.get("net_arch"), dict):
             pk["net_arch"] = {k: list(v) for k, v in pk["net_arch"].items()}
         if pk.get("angle_features"):  # derived inputs inside the network (training/features.py)
-            from .features import AngleFeaturesExtractor, angle_pairs, obs_names_of
+            from .features import angle_pairs, extractor_kwargs, obs_names_of
 
-            pairs = angle_pairs(pk.pop("angle_features"), obs_names_of(cfg.env_id), f"config for {cfg.env_id}")
-            pk["features_extractor_class"] = AngleFeaturesExtractor
-            pk["features_extractor_kwargs"] = {"pairs": [[f["sin"], f["cos"]] for f in pairs]}
+            pk.update(extractor_kwargs(angle_pairs(pk.pop("angle_features"), obs_names_of(cfg.env_id),
+                                                   f"config for {cfg.env_id}")))
         else:
             pk.pop("angle_features", None)
         lr = _linear(cfg.learning_rate) if cfg.lr_schedule == "linear" else cfg.learning_rate

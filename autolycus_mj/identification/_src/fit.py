@@ -351,9 +351,9 @@ def estimate_starts(ev: Evaluator, recs: Sequence[int], models: Sequence[tuple[C
 
 
 def _start_fits(ev: Evaluator, recs: Sequence[int], models: Sequence[tuple[Coefficients, Effects]], *,
-                seconds: float = START_WINDOW, max_iter: int = 8, spread: bool = False,
+                seconds: float = START_WINDOW, max_iter: int = 8, spread_of: int | None = None,
                 ) -> list[tuple[dict[int, np.ndarray], dict[int, list[np.ndarray]]]]:
-    """:func:`estimate_starts`, and with ``spread`` also each start's sigma points: the estimate moved by one
+    """:func:`estimate_starts`, and for model ``spread_of`` also each start's sigma points: the estimate moved by one
     standard deviation along each principal axis of its covariance (the Gauss-Newton (J^T J)^-1 of the start
     window's fit, measurement priors included), per model and recording."""
     if not recs:
@@ -367,10 +367,10 @@ def _start_fits(ev: Evaluator, recs: Sequence[int], models: Sequence[tuple[Coeff
                                         max_iter=max_iter, min_sensitivity=0.3))
     results = run_concurrently(ev, gens)
     out = []
-    for sp, res in zip(spaces, results, strict=True):
+    for m, (sp, res) in enumerate(zip(spaces, results, strict=True)):
         st = initial_states(sp, res.x, ev) if res.success else {}
         points: dict[int, list[np.ndarray]] = {}
-        if spread and res.success and res.J is not None:
+        if m == spread_of and res.success and res.J is not None:
             for r, cp in zip(recs, copies, strict=True):
                 if cp not in st:
                     continue
@@ -425,16 +425,16 @@ def holdout_predictions(ev: Evaluator, recs: Sequence[int], models: Sequence[tup
 
     wins = {r: ev.add_window_copies(r, horizon, (windows or {}).get(r)) for r in recs}
     flat = [w for r in recs for w, _, _ in wins[r]]
-    fits = _start_fits(ev, flat, models, spread=spread_of is not None)
+    fits = _start_fits(ev, flat, models, spread_of=spread_of)
     jobs = [Job(w, c, e, st[w][:6] if w in st else None, st[w][6:] if w in st else None, anchor=False)
             for (c, e), (st, _) in zip(models, fits, strict=True) for w in flat]
-    extra: list[tuple[int, int]] = []  # (window, sigma point) of the spread runs after the models' runs
+    extra: list[int] = []  # the window of each spread run (after the models' runs)
     if spread_of is not None:
         (coef, eff), (st, points) = models[spread_of], fits[spread_of]
         for w in flat:
-            for k, x0 in enumerate(points.get(w, []) if w in st else []):
+            for x0 in points.get(w, []) if w in st else []:
                 jobs.append(Job(w, coef, eff, x0[:6], x0[6:], anchor=False))
-                extra.append((w, k))
+                extra.append(w)
     res = ev.run(jobs)
     n = len(models) * len(flat)
     sims_of = [dict(zip(flat, res[m * len(flat):(m + 1) * len(flat)], strict=True)) for m in range(len(models))]
@@ -462,7 +462,7 @@ def holdout_predictions(ev: Evaluator, recs: Sequence[int], models: Sequence[tup
         out.append(d)
     if spread_of is not None:
         devs: dict[int, list[np.ndarray | None]] = {}
-        for (w, _), sim in zip(extra, res[n:], strict=True):
+        for w, sim in zip(extra, res[n:], strict=True):
             base = sims_of[spread_of][w]
             devs.setdefault(w, []).append(None if sim is None or base is None else sim - base)
         ang = [STATE_INDEX[a] for a in ("phi", "theta", "psi")]
